@@ -1,0 +1,5 @@
+import sys
+
+from algt.cli import main
+
+sys.exit(main())

@@ -1,0 +1,76 @@
+"""``algt oracle``: the representation's upper bound on a ground-truth file."""
+
+from __future__ import annotations
+
+HELP = "encode every GT graph's paths in a representation, decode, aggregate: the upper bound"
+DESCRIPTION = """\
+For every ground-truth graph: decompose it into maximal paths, encode each path as a polyline of
+N points or a Bezier curve of degree N, decode it back, aggregate the paths into one graph and
+write the result as a benchmark submission. Scoring it with 'algt evaluate' gives what a perfect
+predictor of that representation could reach.
+
+examples:
+  algt oracle annotations.pickle --representation polyline --points 20 --out oracle-poly20.pickle
+  algt oracle annotations.pickle --representation bezier --points 10 --d-max 8 --out oracle-bez10.pickle
+  algt evaluate oracle-poly20.pickle annotations.pickle
+"""
+
+
+def add_arguments(parser) -> None:
+    from algt.graph.aggregate import DEFAULT_D_MAX
+
+    parser.add_argument("gt", help="ground truth in the benchmark format R[city][split][id] -> DiGraph")
+    parser.add_argument("--representation", choices=("polyline", "bezier"), default="polyline")
+    parser.add_argument("--points", type=int, default=None,
+                        help="polyline points (default 20) or Bezier degree (default 10)")
+    parser.add_argument("--decode-points", type=int, default=20,
+                        help="points sampled along each decoded Bezier curve (default 20)")
+    parser.add_argument("--d-max", type=float, default=DEFAULT_D_MAX,
+                        help=f"aggregation merge radius in pixels (default {DEFAULT_D_MAX})")
+    parser.add_argument("--out", required=True, help="output submission pickle")
+
+
+def oracle_graph(gt, representation: str, n: int, d_max: float, decode_points: int = 20):
+    """GT DiGraph -> its paths encoded, decoded and aggregated (a DiGraph)."""
+    from algt.graph.aggregate import aggregate_paths
+    from algt.graph.curves import decode_path, encode_path
+    from algt.graph.paths import graph_paths_points
+
+    paths = [decode_path(encode_path(p, representation, n), representation, decode_points)
+             for p in graph_paths_points(gt)]
+    return aggregate_paths(paths, d_max=d_max)
+
+
+def run(args) -> int:
+    from rich.console import Console
+    from rich.progress import track
+
+    from algt.graph.io import load_benchmark_pickle, save_benchmark_pickle
+    from algt.graph.paths import split_nodes
+
+    console = Console()
+    n = args.points if args.points is not None else (20 if args.representation == "polyline" else 10)
+    gt_all = load_benchmark_pickle(args.gt)
+    items = [(c, s, i, g) for c, splits in gt_all.items() for s, samples in splits.items()
+             for i, g in samples.items()]
+    out: dict = {}
+    kept_leaves = kept_splits = bad = 0
+    for city, split, sid, gt in track(items, description="oracle", console=console):
+        try:
+            pred = oracle_graph(gt, args.representation, n, args.d_max, args.decode_points)
+        except ValueError as exc:
+            console.print(f"[yellow]skipped {city}/{sid}: {exc}")
+            bad += 1
+            continue
+        out.setdefault(city, {}).setdefault(split, {})[sid] = pred
+        leaves = lambda g: sum(1 for v in g.nodes if g.out_degree(v) == 0)  # noqa: E731
+        kept_leaves += leaves(pred) == leaves(gt)
+        kept_splits += len(split_nodes(pred)) == len(split_nodes(gt))
+    save_benchmark_pickle(out, args.out)
+    written = len(items) - bad
+    console.print(
+        f"wrote {written} samples to {args.out} ({args.representation}, n={n}, d_max={args.d_max} px); "
+        f"leaf count preserved {kept_leaves / max(written, 1):.1%}, "
+        f"split count preserved {kept_splits / max(written, 1):.1%}"
+    )
+    return 0

@@ -1,0 +1,11 @@
+"""Lane-graph core: maximal paths, curve representations, aggregation and file I/O.
+
+Convention (the benchmark's): ``networkx.DiGraph`` whose nodes carry ``pos`` = float64 ``[x, y]``
+in pixels of the 256x256 ROI (x = column, y = row pointing down); the ego starts near (128, 255)
+facing up (towards y = 0).
+"""
+
+ROI_SIZE = 256
+CONTEXT_SIZE = 512
+EGO_ROI_XY = (128.0, 255.0)
+METRES_PER_PIXEL = 0.15

@@ -1,0 +1,202 @@
+"""Reading and writing lane graphs.
+
+Three forms:
+
+* benchmark pickles: ``R[city][split][sample_id] -> networkx.DiGraph`` (annotations and
+  submissions of the UrbanLaneGraph benchmark), read with :func:`load_benchmark_pickle` and
+  written with :func:`save_benchmark_pickle`;
+* single graph pickles (``*.gpickle``), :func:`load_graph_pickle` / :func:`save_graph_pickle`;
+* a JSON form ``{"nodes": [[x, y], ...], "edges": [[i, j], ...]}`` (the form of
+  ``../shared/golden/``), :func:`graph_from_json` / :func:`graph_to_json`.
+
+Pickles are data here, but a pickle can carry code. :class:`SafeUnpickler` therefore resolves
+only an allow-list of globals (networkx graph and view classes, numpy arrays, dtypes and scalars,
+plain builtin containers); any other global is refused before it is imported or called.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import networkx as nx
+import numpy as np
+
+__all__ = [
+    "GraphFileError",
+    "SafeUnpickler",
+    "safe_load_pickle",
+    "load_benchmark_pickle",
+    "save_benchmark_pickle",
+    "load_graph_pickle",
+    "save_graph_pickle",
+    "graph_from_json",
+    "graph_to_json",
+    "atomic_write_bytes",
+    "node_positions",
+]
+
+
+class GraphFileError(ValueError):
+    """A graph file that cannot be read: missing, truncated, malicious or of the wrong shape."""
+
+
+_NETWORKX_CLASSES = {
+    "networkx.classes.graph": {"Graph"},
+    "networkx.classes.digraph": {"DiGraph"},
+    "networkx.classes.multigraph": {"MultiGraph"},
+    "networkx.classes.multidigraph": {"MultiDiGraph"},
+    "networkx.classes.reportviews": {
+        "NodeView", "NodeDataView", "EdgeView", "EdgeDataView", "OutEdgeView", "InEdgeView",
+        "OutEdgeDataView", "InEdgeDataView", "DegreeView", "InDegreeView", "OutDegreeView",
+    },
+    "networkx.classes.coreviews": {"AtlasView", "AdjacencyView", "MultiAdjacencyView"},
+}
+_NUMPY_CLASSES = {
+    "numpy": {"ndarray", "dtype"},
+    "numpy.core.multiarray": {"_reconstruct", "scalar"},
+    "numpy._core.multiarray": {"_reconstruct", "scalar"},
+    "numpy.core.numeric": {"_frombuffer"},
+    "numpy._core.numeric": {"_frombuffer"},
+}
+_BUILTINS = {
+    "builtins": {
+        "dict", "list", "tuple", "set", "frozenset", "int", "float", "complex", "bool", "str",
+        "bytes", "bytearray", "slice", "range",
+    },
+    "collections": {"OrderedDict", "defaultdict"},
+}
+_ALLOWED = {**_NETWORKX_CLASSES, **_NUMPY_CLASSES, **_BUILTINS}
+
+
+class SafeUnpickler(pickle.Unpickler):
+    """An unpickler that resolves only allow-listed data classes (see module docstring)."""
+
+    def __init__(self, file, source: str = "<bytes>"):
+        super().__init__(file)
+        self.source = source
+
+    def find_class(self, module: str, name: str):
+        allowed = _ALLOWED.get(module, ())
+        if name in allowed:
+            return super().find_class(module, name)
+        if module.startswith("numpy.dtypes") and name.endswith("DType"):
+            return super().find_class(module, name)
+        raise GraphFileError(
+            f"{self.source}: refused to unpickle '{module}.{name}': only networkx graphs, numpy "
+            "arrays and builtin containers are allowed (the file may be malicious or not a lane "
+            "graph file)"
+        )
+
+
+def safe_load_pickle(path: str | os.PathLike) -> Any:
+    """Unpickle ``path`` with :class:`SafeUnpickler`; every failure is a :class:`GraphFileError`."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise GraphFileError(f"{path}: cannot read file ({exc.strerror or exc})") from exc
+    try:
+        return SafeUnpickler(io.BytesIO(data), source=str(path)).load()
+    except GraphFileError:
+        raise
+    except Exception as exc:  # truncated, corrupt, wrong protocol, ...
+        raise GraphFileError(f"{path}: not a readable pickle ({type(exc).__name__}: {exc})") from exc
+
+
+def load_benchmark_pickle(path: str | os.PathLike) -> dict[str, dict[str, dict[str, nx.DiGraph]]]:
+    """Load an annotation or submission pickle ``R[city][split][sample_id] -> DiGraph``.
+
+    The nesting is checked; the graphs themselves are returned as stored (their validity is
+    judged per sample by the consumer, so that one bad graph does not hide the others).
+    """
+    obj = safe_load_pickle(path)
+    if not isinstance(obj, Mapping):
+        raise GraphFileError(
+            f"{path}: expected a dict city -> split -> sample_id -> graph, got {type(obj).__name__}"
+        )
+    for city, splits in obj.items():
+        if not isinstance(splits, Mapping):
+            raise GraphFileError(
+                f"{path}: R[{city!r}] should be a dict split -> samples, got {type(splits).__name__}"
+            )
+        for split, samples in splits.items():
+            if not isinstance(samples, Mapping):
+                raise GraphFileError(
+                    f"{path}: R[{city!r}][{split!r}] should be a dict sample_id -> graph, "
+                    f"got {type(samples).__name__}"
+                )
+    return {c: {s: dict(v) for s, v in splits.items()} for c, splits in obj.items()}
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and rename: never a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_benchmark_pickle(results: Mapping, path: str | os.PathLike) -> None:
+    """Write ``R[city][split][sample_id] -> DiGraph`` in the benchmark's submission format."""
+    plain = {c: {s: dict(v) for s, v in splits.items()} for c, splits in results.items()}
+    atomic_write_bytes(path, pickle.dumps(plain, protocol=4))
+
+
+def load_graph_pickle(path: str | os.PathLike) -> nx.DiGraph:
+    """Load one ``*.gpickle`` graph through the safe unpickler."""
+    obj = safe_load_pickle(path)
+    if not isinstance(obj, nx.Graph):
+        raise GraphFileError(f"{path}: expected a networkx graph, got {type(obj).__name__}")
+    return obj
+
+
+def save_graph_pickle(graph: nx.Graph, path: str | os.PathLike) -> None:
+    """Write one graph as a plain pickle (atomically)."""
+    atomic_write_bytes(path, pickle.dumps(graph, protocol=4))
+
+
+def node_positions(graph: nx.Graph, source: str = "graph") -> dict[Any, np.ndarray]:
+    """Return ``{node: float64 [x, y]}``; raise ``ValueError`` naming ``source`` on bad ``pos``."""
+    out = {}
+    for node, data in graph.nodes(data=True):
+        if "pos" not in data:
+            raise ValueError(f"{source}: node {node!r} has no 'pos' attribute")
+        pos = np.asarray(data["pos"], dtype=np.float64).reshape(-1)
+        if pos.shape[0] < 2:
+            raise ValueError(f"{source}: node {node!r} has pos {data['pos']!r}, need [x, y]")
+        if not np.all(np.isfinite(pos[:2])):
+            raise ValueError(f"{source}: node {node!r} has non-finite pos {pos[:2].tolist()}")
+        out[node] = pos[:2]
+    return out
+
+
+def graph_from_json(obj: Mapping) -> nx.DiGraph:
+    """``{"nodes": [[x, y], ...], "edges": [[i, j], ...]}`` -> DiGraph, nodes and edges in list order."""
+    graph = nx.DiGraph()
+    for i, xy in enumerate(obj.get("nodes", [])):
+        graph.add_node(i, pos=np.array(xy, dtype=np.float64))
+    for i, j in obj.get("edges", []):
+        graph.add_edge(int(i), int(j))
+    return graph
+
+
+def graph_to_json(graph: nx.Graph) -> dict:
+    """DiGraph -> JSON form; nodes are renumbered 0..N-1 in the graph's node order."""
+    index = {node: i for i, node in enumerate(graph.nodes)}
+    nodes = [[float(v) for v in np.asarray(graph.nodes[n]["pos"], dtype=float)[:2]] for n in graph.nodes]
+    edges = [[index[u], index[v]] for u, v in graph.edges]
+    return {"nodes": nodes, "edges": edges}
