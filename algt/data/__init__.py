@@ -1,0 +1,1 @@
+"""Data: the synthetic aerial dataset, UrbanLaneGraph preparation, the sample format and readers."""

@@ -1,0 +1,417 @@
+"""The successor-LGP sample: geometry of its extraction, and its files on disk.
+
+Shared by the synthetic generator (``algt.data.synthetic``) and the UrbanLaneGraph preparation
+(``algt.data.urbanlanegraph``), so that one reader serves both.
+
+Geometry (pixels, 0.15 m/px). The *world* is a large raster (city image or synthetic world) with
+a directed lane graph whose node ``pos`` is ``[x, y]`` in world pixels (x right, y down). An ego
+pose ``(x, y, heading)`` (heading = atan2(dy, dx) of the driving direction in world pixels) defines
+the 512x512 *context* crop, rotated so that the ego faces up (towards row 0) and placed at context
+pixel ``(256, 383)``; the ROI is the central 256x256 of the context, so the ego is at ROI pixel
+``(128, 255)``.
+
+Files of one sample in a flat directory, named ``<sample_id>-<kind>``:
+
+=================================== ======================================================
+``rgb.png``                         ROI RGB, 256x256x3 uint8
+``rgb-context.png``                 context RGB, 512x512x3 uint8
+``centerlines-sdf-context.png``     512x512 uint8, 255*(1-min(d,20)/20), d = px distance to
+                                    all lane centre lines drawn 3 px wide
+``centerlines-sdf-ego-context.png`` the same for the successor tree within 500 px
+``drivable.png``                    512x512 uint8 (128 lane, 255 parking, 0 not drivable)
+``graph.gpickle``                   successor tree within 300 px in ROI pixels, nodes in BFS
+                                    order from the ego (written last: it marks completion)
+=================================== ======================================================
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Hashable
+
+import cv2
+import networkx as nx
+import numpy as np
+
+from algt.graph import CONTEXT_SIZE, ROI_SIZE
+from algt.graph.io import GraphFileError, atomic_write_bytes, load_graph_pickle, save_benchmark_pickle
+
+__all__ = [
+    "EGO_CONTEXT_XY",
+    "FILE_KINDS",
+    "Sample",
+    "ego_affine",
+    "warp_window",
+    "successor_subgraph",
+    "graph_to_frame",
+    "crop_to_roi",
+    "bfs_relabel",
+    "sdf_from_mask",
+    "sdf_from_graph",
+    "node_heading",
+    "noisy_pose",
+    "extract_sample",
+    "SplitQuota",
+    "write_sample",
+    "read_sample",
+    "list_samples",
+    "sample_exists",
+    "write_annotations",
+]
+
+EGO_CONTEXT_XY = (CONTEXT_SIZE / 2, CONTEXT_SIZE / 2 + ROI_SIZE / 2 - 1)  # (256, 383)
+ROI_OFFSET = (CONTEXT_SIZE - ROI_SIZE) // 2  # 128: ROI = context[128:384, 128:384]
+SDF_CLIP_PX = 20.0
+SDF_LINE_PX = 3
+SUCCESSOR_RADIUS_PX = 300.0
+CONTEXT_RADIUS_PX = 500.0
+
+FILE_KINDS = {
+    "rgb": "rgb.png",
+    "rgb_context": "rgb-context.png",
+    "sdf_context": "centerlines-sdf-context.png",
+    "sdf_ego_context": "centerlines-sdf-ego-context.png",
+    "drivable": "drivable.png",
+    "graph": "graph.gpickle",
+}
+
+# A reader returns the world window [y0:y1, x0:x1] (zero outside the world), as a numpy array.
+WindowReader = Callable[[int, int, int, int], np.ndarray]
+
+
+@dataclass
+class Sample:
+    """One successor-LGP sample (arrays as on disk, graph in ROI pixels)."""
+
+    sample_id: str
+    rgb_context: np.ndarray  # (512, 512, 3) uint8 RGB
+    sdf_context: np.ndarray  # (512, 512) uint8
+    sdf_ego_context: np.ndarray  # (512, 512) uint8
+    drivable: np.ndarray  # (512, 512) uint8
+    graph: nx.DiGraph  # successor tree, ROI pixels
+
+    @property
+    def rgb(self) -> np.ndarray:
+        """The ROI: central 256x256 of the context, (256, 256, 3) uint8."""
+        o = ROI_OFFSET
+        return self.rgb_context[o:o + ROI_SIZE, o:o + ROI_SIZE]
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def ego_affine(x: float, y: float, heading: float) -> np.ndarray:
+    """2x3 affine matrix world px -> context px: ego at (256, 383), heading pointing up."""
+    # Rotate by -(heading + pi/2) so that the direction (cos h, sin h) becomes (0, -1).
+    a = -(heading + math.pi / 2)
+    c, s = math.cos(a), math.sin(a)
+    rot = np.array([[c, -s], [s, c]])
+    t = np.asarray(EGO_CONTEXT_XY) - rot @ np.array([x, y])
+    return np.hstack([rot, t[:, None]])
+
+
+def _apply(m: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return xy @ m[:, :2].T + m[:, 2]
+
+
+def warp_window(reader: WindowReader, m: np.ndarray, size: int = CONTEXT_SIZE,
+                interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """Warp the world through ``m`` (world -> output px) into a ``size`` x ``size`` image.
+
+    Only the world window that covers the output is read (memory stays bounded for huge worlds).
+    """
+    inv = cv2.invertAffineTransform(m)
+    corners = _apply(inv, np.array([[0, 0], [size, 0], [0, size], [size, size]], dtype=np.float64))
+    x0, y0 = np.floor(corners.min(axis=0)).astype(int) - 2
+    x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 2
+    window = np.ascontiguousarray(reader(int(x0), int(y0), int(x1), int(y1)))
+    shifted = m.copy()
+    shifted[:, 2] += m[:, :2] @ np.array([x0, y0], dtype=np.float64)
+    return cv2.warpAffine(window, shifted, (size, size), flags=interpolation,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def array_reader(array: np.ndarray) -> WindowReader:
+    """A :data:`WindowReader` over an in-memory (or memory-mapped) array (H, W[, C])."""
+    h, w = array.shape[:2]
+
+    def read(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        out = np.zeros((y1 - y0, x1 - x0) + array.shape[2:], dtype=array.dtype)
+        sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if sx1 > sx0 and sy1 > sy0:
+            out[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = array[sy0:sy1, sx0:sx1]
+        return out
+
+    return read
+
+
+def successor_subgraph(graph: nx.DiGraph, start: Hashable, radius: float) -> nx.DiGraph:
+    """Nodes reachable from ``start`` along directed edges within path length ``radius`` px."""
+    dist = nx.single_source_dijkstra_path_length(graph, start, cutoff=radius, weight=_edge_length(graph))
+    return graph.subgraph(dist.keys()).copy()
+
+
+def _edge_length(graph: nx.DiGraph):
+    def length(u, v, _data):
+        return float(np.linalg.norm(np.asarray(graph.nodes[u]["pos"]) - np.asarray(graph.nodes[v]["pos"])))
+    return length
+
+
+def graph_to_frame(graph: nx.DiGraph, m: np.ndarray, offset: float = 0.0) -> nx.DiGraph:
+    """Copy of ``graph`` with every ``pos`` mapped through ``m`` and shifted by ``-offset``."""
+    out = nx.DiGraph()
+    nodes = list(graph.nodes)
+    if nodes:
+        xy = _apply(m, np.array([graph.nodes[n]["pos"][:2] for n in nodes])) - offset
+        for n, p in zip(nodes, xy):
+            out.add_node(n, pos=p.astype(np.float64))
+    out.add_edges_from(graph.edges)
+    return out
+
+
+def crop_to_roi(graph: nx.DiGraph, size: int = ROI_SIZE) -> nx.DiGraph:
+    """Keep the nodes with 0 <= x, y < size (edges between kept nodes stay)."""
+    keep = [n for n, p in graph.nodes(data="pos") if 0 <= p[0] < size and 0 <= p[1] < size]
+    return graph.subgraph(keep).copy()
+
+
+def bfs_relabel(graph: nx.DiGraph, start: Hashable | None) -> nx.DiGraph:
+    """Renumber nodes 0..N-1 in BFS order from ``start``; other components follow, each from
+    its root nearest the ego ROI position (128, 255)."""
+    order: list = []
+    seen: set = set()
+    undirected = graph.to_undirected(as_view=True)
+    ego = np.array([ROI_SIZE / 2, ROI_SIZE - 1.0])
+
+    def root_key(n):
+        return (graph.in_degree(n) != 0, float(np.sum((graph.nodes[n]["pos"] - ego) ** 2)))
+
+    seeds = [start] if start is not None and start in graph else []
+    seeds += sorted((n for n in graph.nodes if n != start), key=root_key)
+    for seed in seeds:
+        if seed in seen:
+            continue
+        for n in [seed] + [v for _, v in nx.bfs_edges(graph, seed)]:
+            if n not in seen:
+                seen.add(n)
+                order.append(n)
+        for n in nx.node_connected_component(undirected, seed):  # predecessors of a non-root seed
+            if n not in seen:
+                seen.add(n)
+                order.append(n)
+    mapping = {n: i for i, n in enumerate(order)}
+    out = nx.DiGraph()
+    for n in order:
+        out.add_node(mapping[n], pos=np.asarray(graph.nodes[n]["pos"], dtype=np.float64))
+    out.add_edges_from((mapping[u], mapping[v]) for u, v in graph.edges)
+    return out
+
+
+def sdf_from_mask(mask: np.ndarray) -> np.ndarray:
+    """Soft distance target from a lane mask (nonzero = centre line): 255*(1-min(d,20)/20), uint8."""
+    free = np.where(mask > 0, 0, 255).astype(np.uint8)
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, 5)
+    return np.round(255.0 * (1.0 - np.minimum(dist, SDF_CLIP_PX) / SDF_CLIP_PX)).astype(np.uint8)
+
+
+def draw_graph_mask(graph: nx.DiGraph, size: int = CONTEXT_SIZE, thickness: int = SDF_LINE_PX) -> np.ndarray:
+    """Edges of ``graph`` (pos in output px) drawn as ``thickness``-px lines on a uint8 canvas."""
+    canvas = np.zeros((size, size), dtype=np.uint8)
+    shift = 4  # sub-pixel precision for cv2.line
+    for u, v in graph.edges:
+        p = np.round(np.asarray(graph.nodes[u]["pos"][:2]) * (1 << shift)).astype(np.int64)
+        q = np.round(np.asarray(graph.nodes[v]["pos"][:2]) * (1 << shift)).astype(np.int64)
+        if np.all(np.abs(np.concatenate([p, q])) < (1 << 30)):
+            cv2.line(canvas, tuple(int(a) for a in p), tuple(int(a) for a in q), 255, thickness,
+                     cv2.LINE_8, shift)
+    return canvas
+
+
+def sdf_from_graph(graph: nx.DiGraph, size: int = CONTEXT_SIZE) -> np.ndarray:
+    """SDF target of a graph already in context pixels."""
+    return sdf_from_mask(draw_graph_mask(graph, size))
+
+
+def node_heading(graph: nx.DiGraph, node: Hashable) -> float:
+    """Driving direction at ``node``: angle of its first outgoing edge (else incoming), radians."""
+    p = np.asarray(graph.nodes[node]["pos"], dtype=np.float64)
+    succ = list(graph.successors(node))
+    if succ:
+        d = np.asarray(graph.nodes[succ[0]]["pos"]) - p
+    else:
+        pred = list(graph.predecessors(node))
+        if not pred:
+            raise ValueError(f"node {node!r} has no edges: no heading")
+        d = p - np.asarray(graph.nodes[pred[0]]["pos"])
+    return math.atan2(float(d[1]), float(d[0]))
+
+
+def noisy_pose(graph: nx.DiGraph, node: Hashable, rng: np.random.Generator,
+               sigma_px: float = 5.0, sigma_rad: float = 0.3) -> tuple[float, float, float]:
+    """Ego pose on ``node`` heading along its lane, plus Gaussian pose noise (5 px, 0.3 rad)."""
+    x, y = np.asarray(graph.nodes[node]["pos"], dtype=np.float64)[:2]
+    h = node_heading(graph, node)
+    dx, dy, dh = rng.normal(0.0, [sigma_px, sigma_px, sigma_rad])
+    return float(x + dx), float(y + dy), float(h + dh)
+
+
+def extract_sample(
+    sample_id: str,
+    lane_graph: nx.DiGraph,
+    ego_node: Hashable,
+    pose: tuple[float, float, float],
+    rgb_reader: WindowReader,
+    drivable_reader: WindowReader,
+    centerline_reader: WindowReader | None = None,
+    min_nodes: int = 10,
+) -> Sample | str:
+    """Cut one sample at ``pose`` (world px, radians); return it, or the reason it is rejected.
+
+    ``lane_graph`` is the world lane graph (pos in world px). The all-lanes SDF comes from the
+    warped ``centerline_reader`` raster when given (real data), else from ``lane_graph`` itself.
+    Rejections: fewer than ``min_nodes`` nodes in the ROI. (The split rule is the caller's, see
+    :class:`SplitQuota`.)
+    """
+    m = ego_affine(*pose)
+    tree = successor_subgraph(lane_graph, ego_node, SUCCESSOR_RADIUS_PX)
+    roi_graph = crop_to_roi(graph_to_frame(tree, m, offset=ROI_OFFSET))
+    if roi_graph.number_of_nodes() < min_nodes:
+        return f"only {roi_graph.number_of_nodes()} successor nodes in the ROI (need {min_nodes})"
+    roi_graph = bfs_relabel(roi_graph, ego_node)
+
+    context_tree = graph_to_frame(successor_subgraph(lane_graph, ego_node, CONTEXT_RADIUS_PX), m)
+    if centerline_reader is not None:
+        lanes = warp_window(centerline_reader, m, interpolation=cv2.INTER_NEAREST)
+        sdf_context = sdf_from_mask(lanes)
+    else:
+        sdf_context = sdf_from_graph(_window_graph(lane_graph, pose, m))
+    return Sample(
+        sample_id=sample_id,
+        rgb_context=warp_window(rgb_reader, m),
+        sdf_context=sdf_context,
+        sdf_ego_context=sdf_from_graph(context_tree),
+        drivable=warp_window(drivable_reader, m, interpolation=cv2.INTER_NEAREST),
+        graph=roi_graph,
+    )
+
+
+def _window_graph(graph: nx.DiGraph, pose, m: np.ndarray) -> nx.DiGraph:
+    """The part of the world graph near the context crop, in context pixels."""
+    x, y = pose[:2]
+    reach = CONTEXT_SIZE * 0.75 + 50
+    near = [n for n, p in graph.nodes(data="pos") if abs(p[0] - x) < reach and abs(p[1] - y) < reach]
+    return graph_to_frame(graph.subgraph(near), m)
+
+
+class SplitQuota:
+    """Keeps the share of samples without a split node at most ``share`` (real data: 12%).
+
+    Samples with a split are always accepted; one without is accepted while accepting it keeps
+    the running share at or below ``share``.
+    """
+
+    def __init__(self, share: float = 0.12):
+        self.share = share
+        self.total = 0
+        self.without_split = 0
+
+    def accept(self, graph: nx.DiGraph) -> bool:
+        has_split = any(graph.out_degree(n) >= 2 for n in graph.nodes)
+        if not has_split and (self.without_split + 1) > self.share * (self.total + 1):
+            return False
+        self.total += 1
+        self.without_split += not has_split
+        return True
+
+
+# ----------------------------------------------------------------------------- files
+
+def _png_bytes(array: np.ndarray, path_hint: str) -> bytes:
+    if array.ndim == 3:
+        array = cv2.cvtColor(array, cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if not ok:
+        raise OSError(f"could not encode {path_hint} as PNG")
+    return buf.tobytes()
+
+
+def _path(out_dir: Path, sample_id: str, kind: str) -> Path:
+    return Path(out_dir) / f"{sample_id}-{FILE_KINDS[kind]}"
+
+
+def sample_exists(out_dir: str | os.PathLike, sample_id: str) -> bool:
+    """A sample is complete when its graph file (written last) exists."""
+    return _path(Path(out_dir), sample_id, "graph").exists()
+
+
+def write_sample(out_dir: str | os.PathLike, sample: Sample) -> None:
+    """Write the six files of ``sample``; each atomically, the graph last (completion marker)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    images = {
+        "rgb": sample.rgb,
+        "rgb_context": sample.rgb_context,
+        "sdf_context": sample.sdf_context,
+        "sdf_ego_context": sample.sdf_ego_context,
+        "drivable": sample.drivable,
+    }
+    for kind, array in images.items():
+        path = _path(out_dir, sample.sample_id, kind)
+        atomic_write_bytes(path, _png_bytes(np.ascontiguousarray(array), str(path)))
+    atomic_write_bytes(_path(out_dir, sample.sample_id, "graph"), pickle.dumps(sample.graph, protocol=4))
+
+
+def _read_png(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: missing sample file")
+    flag = cv2.IMREAD_COLOR if len(shape) == 3 else cv2.IMREAD_GRAYSCALE
+    array = cv2.imread(str(path), flag)
+    if array is None:
+        raise ValueError(f"{path}: not a readable PNG image")
+    if array.shape != shape:
+        raise ValueError(f"{path}: expected an image of shape {shape}, got {array.shape}")
+    return cv2.cvtColor(array, cv2.COLOR_BGR2RGB) if len(shape) == 3 else array
+
+
+def read_sample(sample_dir: str | os.PathLike, sample_id: str, with_targets: bool = True) -> Sample:
+    """Read one sample; missing or malformed files raise an error naming the file."""
+    d = Path(sample_dir)
+    c = CONTEXT_SIZE
+    rgb_context = _read_png(_path(d, sample_id, "rgb_context"), (c, c, 3))
+    blank = np.zeros((c, c), dtype=np.uint8)
+    graph_path = _path(d, sample_id, "graph")
+    try:
+        graph = load_graph_pickle(graph_path)
+    except GraphFileError as exc:
+        if not graph_path.exists():
+            raise FileNotFoundError(f"{graph_path}: missing sample file") from exc
+        raise
+    return Sample(
+        sample_id=sample_id,
+        rgb_context=rgb_context,
+        sdf_context=_read_png(_path(d, sample_id, "sdf_context"), (c, c)) if with_targets else blank,
+        sdf_ego_context=_read_png(_path(d, sample_id, "sdf_ego_context"), (c, c)) if with_targets else blank,
+        drivable=_read_png(_path(d, sample_id, "drivable"), (c, c)) if with_targets else blank,
+        graph=graph,
+    )
+
+
+def list_samples(sample_dir: str | os.PathLike) -> list[str]:
+    """Sorted ids of the complete samples in ``sample_dir``."""
+    suffix = "-" + FILE_KINDS["graph"]
+    d = Path(sample_dir)
+    if not d.is_dir():
+        raise FileNotFoundError(f"{d}: not a sample directory")
+    return sorted(p.name[: -len(suffix)] for p in d.glob("*" + suffix) if not p.name.startswith("."))
+
+
+def write_annotations(out_dir: str | os.PathLike, graphs: dict[str, dict[str, nx.DiGraph]],
+                      split: str = "eval") -> Path:
+    """``graphs[city][sample_id]`` -> ``out_dir/annotations.pickle`` in the benchmark format."""
+    path = Path(out_dir) / "annotations.pickle"
+    save_benchmark_pickle({city: {split: dict(s)} for city, s in graphs.items()}, path)
+    return path
