@@ -1,0 +1,38 @@
+"""Shared fixtures: where ../shared is, and the real annotations (skipped when absent)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_dir() -> Path:
+    return Path(os.environ.get("ALGT_SHARED", REPO.parent / "shared"))
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    path = shared_dir()
+    if not path.is_dir():
+        pytest.skip(f"shared data folder {path} is absent (set ALGT_SHARED to its location)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def real_annotations(shared):
+    """The 561 real successor-LGP eval graphs: R[city]['eval'][sample_id] -> DiGraph."""
+    path = shared / "urbanlanegraph" / "annotations_successor_lgp_eval.pickle"
+    if not path.exists():
+        pytest.skip(f"{path} is absent")
+    from algt.graph.io import load_benchmark_pickle
+
+    return load_benchmark_pickle(path)
+
+
+@pytest.fixture(scope="session")
+def real_graphs(real_annotations):
+    return [g for splits in real_annotations.values() for g in splits["eval"].values()]

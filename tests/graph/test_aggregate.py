@@ -1,0 +1,59 @@
+import networkx as nx
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point
+from shapely.ops import unary_union
+
+from algt.commands.oracle import oracle_graph
+from algt.graph.aggregate import aggregate_paths
+from algt.graph.paths import graph_paths_points
+
+
+def _positions_edges(g):
+    key = {n: tuple(np.round(g.nodes[n]["pos"], 9)) for n in g}
+    return set(key.values()), {(key[u], key[v]) for u, v in g.edges}
+
+
+def test_aggregating_the_real_paths_reproduces_each_graph(real_graphs):
+    for g in real_graphs:
+        rebuilt = aggregate_paths(graph_paths_points(g), d_max=0.5)
+        assert rebuilt.number_of_nodes() == g.number_of_nodes()
+        assert _positions_edges(rebuilt) == _positions_edges(g)
+
+
+@pytest.mark.parametrize("representation,n,limit", [("polyline", 20, 1e-6), ("bezier", 10, 3.0)])
+def test_oracle_nodes_stay_on_the_real_curves(real_graphs, representation, n, limit):
+    distances = []
+    for g in real_graphs:
+        union = unary_union([LineString(p) if len(p) > 1 else Point(p[0]) for p in graph_paths_points(g)])
+        pred = oracle_graph(g, representation, n, d_max=8.0)
+        distances += [union.distance(Point(p)) for _, p in pred.nodes(data="pos")]
+    # measured: polyline-20 max 2e-14 px; Bezier-10 p99 0.7 px, max 2.5 px
+    assert max(distances) < limit
+    assert np.percentile(distances, 99) < limit / 3 + 1e-9
+
+
+def test_merge_rules():
+    trunk = np.stack([np.full(10, 128.0), np.linspace(255, 138, 10)], axis=1)
+    left = np.concatenate([trunk, trunk[-1] + np.array([[-13.0 * k, -13.0 * k] for k in range(1, 5)])])
+    right = np.concatenate([trunk + [0.3, 0.0], trunk[-1] + np.array([[13.0 * k, -13.0 * k] for k in range(1, 5)])])
+    g = aggregate_paths([left, right, left + 100], scores=[0.9, 0.8, 0.1], p_min=0.5, d_max=4.0)
+    assert g.number_of_nodes() == 10 + 4 + 4  # the low-score path is dropped, the trunk shared
+    assert [n for n in g if g.out_degree(n) >= 2] == [9]
+    assert nx.is_directed_acyclic_graph(g)
+    assert not any(u == v for u, v in g.edges)
+    assert all(g.nodes[n]["score"] == 0.9 for n in range(10))
+    assert g.nodes[17]["score"] == 0.8
+
+
+def test_resampled_paths_do_not_create_shortcut_splits():
+    line = np.stack([np.full(30, 128.0), np.linspace(255, 0, 30)], axis=1)
+    g = aggregate_paths([line[::2], line[::3]], d_max=10.0)  # spacing 17.6 and 26.4 px
+    assert all(g.out_degree(n) <= 1 for n in g)
+    assert nx.is_directed_acyclic_graph(g)
+
+
+def test_score_mismatch_and_empty():
+    with pytest.raises(ValueError):
+        aggregate_paths([np.zeros((3, 2))], scores=[0.5, 0.6])
+    assert aggregate_paths([]).number_of_nodes() == 0
