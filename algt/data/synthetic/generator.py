@@ -1,0 +1,131 @@
+"""Sampling successor-LGP samples from synthetic worlds: on disk or as an endless stream.
+
+One world (2304 px square, about 350 m) is built and rendered per (seed, split, world index) and
+``SAMPLES_PER_WORLD[split]`` samples are cut from it, as the real preparation cuts many samples
+from one city tile. Sample ``i`` of a split always comes from world ``i // SAMPLES_PER_WORLD``,
+so a split can be written by several processes and still be byte-identical.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from algt.data.sample import (Sample, SplitQuota, array_reader, extract_sample, noisy_pose,
+                              sample_exists, write_annotations, write_sample)
+from algt.data.synthetic.render import centerline_raster, render_world
+from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
+from algt.data.synthetic.world import build_world
+
+SPLITS = {"train": 0, "eval": 1}
+SAMPLES_PER_WORLD = {"train": 96, "eval": 24}
+MAX_WORLD_ATTEMPTS = 8
+
+
+def _check_split(split: str) -> None:
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}: expected one of {sorted(SPLITS)}")
+
+
+def world_style(seed: int, world_index: int) -> str:
+    """Style preset of a world: the presets take turns, so every split covers all of them."""
+    return STYLES[(world_index + seed) % len(STYLES)]
+
+
+def sample_id(seed: int, split: str, world_index: int, k: int) -> str:
+    """Id of the ``k``-th sample of a world, e.g. ``austin_7_00012_003`` (city = style first)."""
+    return f"{world_style(seed, world_index)}_{seed}_{SPLITS[split]}{world_index:05d}_{k:03d}"
+
+
+def world_samples(seed: int, split: str, world_index: int) -> Iterator[tuple[str, Sample]]:
+    """The ``SAMPLES_PER_WORLD[split]`` samples of one world as (style name, Sample)."""
+    _check_split(split)
+    style_name = world_style(seed, world_index)
+    style = STYLE_PRESETS[style_name]
+    wanted = SAMPLES_PER_WORLD[split]
+    made = 0
+    for attempt in range(MAX_WORLD_ATTEMPTS):  # a world too sparse for `wanted` samples: another one
+        rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], world_index, attempt]))
+        world = build_world(rng)
+        rgb, drivable = render_world(world, style, rng)
+        readers = dict(rgb_reader=array_reader(rgb), drivable_reader=array_reader(drivable),
+                       centerline_reader=array_reader(centerline_raster(world)))
+        quota = SplitQuota()
+        for node in rng.permutation(np.asarray(world.ego_candidates)):
+            pose = noisy_pose(world.lane_graph, int(node), rng)
+            sid = sample_id(seed, split, world_index, made)
+            sample = extract_sample(sid, world.lane_graph, int(node), pose, **readers)
+            if isinstance(sample, str) or not quota.accept(sample.graph):
+                continue
+            yield style_name, sample
+            made += 1
+            if made == wanted:
+                return
+    raise RuntimeError(f"world {world_index} (seed {seed}, {split}) gave only {made} of {wanted} samples")
+
+
+def generate_samples(num_samples: int, seed: int, split: str = "train") -> Iterator[tuple[str, Sample]]:
+    """The first ``num_samples`` samples of a split as (city = style name, Sample); deterministic."""
+    _check_split(split)
+    stream = (item for w in itertools.count() for item in world_samples(seed, split, w))
+    return itertools.islice(stream, num_samples)
+
+
+def _world_jobs(num_samples: int, split: str) -> list[tuple[int, int]]:
+    per = SAMPLES_PER_WORLD[split]
+    return [(w, min(per, num_samples - w * per)) for w in range(-(-num_samples // per))]
+
+
+def _write_world(job: tuple[Path, int, str, int, int]) -> tuple[int, int]:
+    """Write the first ``count`` samples of one world (skipping a world already complete)."""
+    out_dir, seed, split, world_index, count = job
+    if all(sample_exists(out_dir, sample_id(seed, split, world_index, k)) for k in range(count)):
+        return world_index, count
+    for _, sample in itertools.islice(world_samples(seed, split, world_index), count):
+        if not sample_exists(out_dir, sample.sample_id):
+            write_sample(out_dir, sample)
+    return world_index, count
+
+
+def _init_worker() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: str = "train",
+                workers: int = 1, progress: bool = True) -> Path:
+    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``)."""
+    _check_split(split)
+    if num_samples < 1:
+        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jobs = [(out_dir, seed, split, w, n) for w, n in _world_jobs(num_samples, split)]
+    from rich.progress import Progress
+
+    with Progress(disable=not progress) as bar:
+        task = bar.add_task(f"synth {split} -> {out_dir}", total=num_samples)
+        if workers <= 1:
+            for job in jobs:
+                bar.advance(task, _write_world(job)[1])
+        else:
+            import multiprocessing
+
+            with multiprocessing.get_context("fork").Pool(workers, initializer=_init_worker) as pool:
+                for _, count in pool.imap_unordered(_write_world, jobs):
+                    bar.advance(task, count)
+    if split == "eval":
+        from algt.graph.io import load_graph_pickle
+
+        graphs: dict[str, dict] = {}
+        for _, _, _, w, n in jobs:
+            for k in range(n):
+                sid = sample_id(seed, split, w, k)
+                graphs.setdefault(world_style(seed, w), {})[sid] = load_graph_pickle(out_dir / f"{sid}-graph.gpickle")
+        write_annotations(out_dir, graphs, split="eval")
+    return out_dir

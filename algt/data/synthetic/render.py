@@ -1,0 +1,381 @@
+"""Paint a :class:`~algt.data.synthetic.world.World` as an aerial image (world px, RGB uint8).
+
+Layers, bottom to top: ground (grass / soil), sidewalks and verges, road and parking asphalt with
+patches, lane markings with wear (dashed lane lines, edge lines, yellow centre lines, stop lines,
+crosswalks, arrows), cars, building and car shadows, roofs, tree shadows, tree canopies; then
+tint, haze, blur and sensor noise. Lane markings are drawn from the same road geometry as the
+lane graph, so the graph lies exactly between them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import networkx as nx
+import numpy as np
+
+from algt.data.sample import SDF_LINE_PX
+from algt.data.synthetic.styles import Style
+from algt.data.synthetic.world import World, _cut, _normals
+from algt.graph.curves import arc_length
+
+SHIFT = 4  # sub-pixel bits for cv2 drawing
+GROUND, SIDEWALK, VERGE, ROAD, PARKING, ISLAND = range(6)
+CAR_COLOURS = np.array([(235, 235, 235), (25, 25, 28), (120, 122, 126), (175, 178, 182), (150, 30, 30),
+                        (35, 55, 110), (200, 200, 205), (70, 70, 75)], dtype=np.float32)
+
+
+def _fix(points: np.ndarray) -> np.ndarray:
+    """Float px -> int32 coordinates with SHIFT fractional bits, shape (K, 1, 2)."""
+    return np.round(np.asarray(points, dtype=np.float64) * (1 << SHIFT)).astype(np.int32).reshape(-1, 1, 2)
+
+
+def _line(canvas, points, value, thickness: int) -> None:
+    cv2.polylines(canvas, [_fix(points)], False, value, max(1, int(round(thickness))), cv2.LINE_8, SHIFT)
+
+
+def _poly(canvas, points, value) -> None:
+    cv2.fillPoly(canvas, [_fix(points)], value, cv2.LINE_8, SHIFT)
+
+
+def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cell: int) -> np.ndarray:
+    """Value noise in [-1, 1] with features of about ``cell`` px, float32 (H, W)."""
+    h, w = shape
+    coarse = rng.uniform(-1, 1, (h // cell + 3, w // cell + 3)).astype(np.float32)
+    big = cv2.resize(coarse, ((w // cell + 3) * cell, (h // cell + 3) * cell), interpolation=cv2.INTER_CUBIC)
+    return np.clip(big[cell:cell + h, cell:cell + w], -1, 1)
+
+
+def _dashes(points: np.ndarray, dash: float, gap: float, phase: float) -> list[np.ndarray]:
+    """Pieces of a polyline that are painted in a dash/gap pattern."""
+    dense = _densify(points, 3.0)
+    s = arc_length(dense) + phase
+    on = (s % (dash + gap)) < dash
+    pieces, start = [], None
+    for i, flag in enumerate(on):
+        if flag and start is None:
+            start = i
+        if (not flag or i == len(on) - 1) and start is not None:
+            if i - start >= 1:
+                pieces.append(dense[start:i + 1])
+            start = None
+    return pieces
+
+
+def _densify(points: np.ndarray, step: float) -> np.ndarray:
+    s = arc_length(points)
+    n = max(2, int(s[-1] / step) + 1)
+    t = np.linspace(0, s[-1], n)
+    return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], axis=1)
+
+
+def _rect(centre, along, length: float, width: float) -> np.ndarray:
+    """Corners (4, 2) of a rectangle centred at ``centre`` with its length along unit ``along``."""
+    t = np.asarray(along, dtype=np.float64)
+    n = np.array([-t[1], t[0]])
+    c = np.asarray(centre, dtype=np.float64)
+    hl, hw = length / 2, width / 2
+    return np.stack([c - t * hl - n * hw, c + t * hl - n * hw, c + t * hl + n * hw, c - t * hl + n * hw])
+
+
+def centerline_raster(world: World) -> np.ndarray:
+    """All lane centre lines of the world drawn ``SDF_LINE_PX`` wide: (H, W) uint8 {0, 255}."""
+    canvas = np.zeros((world.size, world.size), np.uint8)
+    g = world.lane_graph
+    for u, v in g.edges:
+        _line(canvas, np.stack([g.nodes[u]["pos"], g.nodes[v]["pos"]]), 255, SDF_LINE_PX)
+    return canvas
+
+
+def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """RGB image (H, W, 3) uint8 and drivable mask (H, W) uint8 (128 lane road, 255 parking)."""
+    size = world.size
+    shape = (size, size)
+    label = np.full(shape, GROUND, np.uint8)
+    sun = rng.uniform(0, 2 * math.pi)
+    sun_dir = np.array([math.cos(sun), math.sin(sun)])
+
+    # ---- surfaces
+    verge_w = {id(r): (rng.uniform(8, 22) if rng.random() < style.verge else 0.0) for r in world.roads}
+    side_w = {id(r): rng.uniform(9, 16) for r in world.roads}
+    for r in world.roads:
+        _line(label, r.centre, SIDEWALK, 2 * (r.half_width + verge_w[id(r)] + side_w[id(r)]))
+    for lot in world.parking:
+        grown = lot.mean(0) + (lot - lot.mean(0)) * 1.08
+        _poly(label, grown, SIDEWALK)
+    for r in world.roads:
+        if verge_w[id(r)] > 0:
+            _line(label, r.centre, VERGE, 2 * (r.half_width + verge_w[id(r)]))
+    for lot in world.parking:
+        _poly(label, lot, PARKING)
+    for r in world.roads:
+        _line(label, r.centre, ROAD, 2 * r.half_width)
+    _fill_junctions(world, label)
+    islands = []
+    for r in world.roads:
+        if r.median > 0 and r.base is not None and len(r.base) > 2:
+            length = float(arc_length(r.base)[-1])
+            end = length - (len(r.pocket.points) * 13.3 + 25 if r.pocket is not None else 10)
+            if end > 40:
+                island = _cut(r.base, 10, end)
+                islands.append(island)
+                _line(label, island, ISLAND if rng.random() < 0.5 else VERGE, r.median - 6)
+
+    drivable = np.zeros(shape, np.uint8)
+    drivable[label == ROAD] = 128
+    drivable[label == PARKING] = 255
+
+    # ---- base colours with texture
+    ground_mix = 0.5 + 0.5 * smooth_noise(rng, shape, 96)
+    mid = smooth_noise(rng, shape, 24)
+    fine = smooth_noise(rng, shape, 4)
+    grass, soil = np.array(style.grass, np.float32), np.array(style.soil, np.float32)
+    img = grass * (1 - ground_mix[..., None] ** 2) + soil * (ground_mix[..., None] ** 2)
+    img *= (1 + 0.12 * mid + 0.10 * fine)[..., None]
+    palette = {
+        SIDEWALK: (np.array(style.concrete, np.float32), 0.04, 0.04),
+        VERGE: (grass * 1.05, 0.12, 0.10),
+        ROAD: (np.array(style.asphalt, np.float32), 0.06, 0.05),
+        PARKING: (np.array(style.asphalt, np.float32) * 1.06, 0.05, 0.05),
+        ISLAND: (np.array(style.concrete, np.float32) * 0.95, 0.04, 0.04),
+    }
+    patch = smooth_noise(rng, shape, 64)
+    for value, (colour, amp_mid, amp_fine) in palette.items():
+        m = label == value
+        if not m.any():
+            continue
+        shade = 1 + amp_mid * mid[m] + amp_fine * fine[m]
+        if value in (ROAD, PARKING):
+            shade += 0.10 * np.where(patch[m] > 0.45, 1.0, 0.0) - 0.08 * np.where(patch[m] < -0.55, 1.0, 0.0)
+        img[m] = colour * shade[:, None]
+
+    # ---- markings
+    white = np.zeros(shape, np.uint8)
+    yellow = np.zeros(shape, np.uint8)
+    _paint_markings(world, rng, white, yellow, islands)
+    for lot in world.parking:
+        _paint_parking(lot, white)
+    wear = np.clip(1 - style.marking_wear * (0.5 + 0.5 * smooth_noise(rng, shape, 6)), 0.1, 1.0)
+    for mask, colour in ((white, style.white), (yellow, style.yellow)):
+        a = (mask.astype(np.float32) / 255.0) * wear
+        m = a > 0
+        img[m] = img[m] * (1 - a[m, None]) + np.array(colour, np.float32) * a[m, None]
+
+    # ---- cars, buildings, shadows
+    shadow = np.zeros(shape, np.uint8)
+    _paint_cars(world, style, rng, img, shadow, sun_dir)
+    roofs = _place_buildings(world, style, rng, label, shadow, sun_dir)
+    _apply_shadow(img, shadow, style.shadow)
+    for corners, colour, ridge in roofs:
+        _poly(img, corners, tuple(float(c) for c in colour))
+        if ridge is not None:
+            _poly(img, ridge, tuple(float(c) * 0.82 for c in colour))
+
+    # ---- trees
+    canopy = np.zeros(shape, np.uint8)
+    tree_shadow = np.zeros(shape, np.uint8)
+    _place_trees(world, style, rng, label, canopy, tree_shadow, sun_dir, verge_w, side_w)
+    _apply_shadow(img, tree_shadow, style.shadow)
+    m = canopy > 0
+    if m.any():
+        body = cv2.GaussianBlur(canopy, (0, 0), 4).astype(np.float32) / 255.0
+        tone = (canopy[m].astype(np.float32) / 255.0) * (0.55 + 0.45 * body[m]) * (1 + 0.35 * fine[m] + 0.2 * mid[m])
+        img[m] = np.array(style.tree, np.float32) * (0.6 + 0.8 * tone[:, None])
+
+    # ---- camera: tint, haze, blur, noise
+    gain = np.array(style.tint, np.float32) * rng.uniform(0.9, 1.1)
+    img *= gain
+    haze = style.haze * rng.uniform(0.5, 1.5)
+    img = img * (1 - haze) + np.float32(150.0) * haze
+    img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 0.9))
+    img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(style.noise)
+    return np.clip(img, 0, 255).astype(np.uint8), drivable
+
+
+def _apply_shadow(img: np.ndarray, mask: np.ndarray, strength: float) -> None:
+    m = mask > 0
+    if m.any():
+        soft = cv2.GaussianBlur(mask, (0, 0), 1.5).astype(np.float32) / 255.0
+        img *= (1 - strength * soft)[..., None]
+
+
+def _fill_junctions(world: World, label: np.ndarray) -> None:
+    """Asphalt over each junction: the convex hull of the road ends around it."""
+    ends: dict[int, list[np.ndarray]] = {}
+    for r in world.roads:
+        normal = _normals(r.centre)
+        s = arc_length(r.centre)
+        for j, at, sign in ((r.a, r.trim[0], 1), (r.b, s[-1] - r.trim[1], -1)):
+            k = int(np.searchsorted(s, at))
+            k = min(max(k, 0), len(s) - 1)
+            p, n = r.centre[k], normal[k]
+            ends.setdefault(j, []).extend([p + n * r.half_width, p - n * r.half_width])
+    for j, pts in ends.items():
+        if len(pts) >= 6:  # three roads or more
+            hull = cv2.convexHull(np.asarray(pts, np.float32)).reshape(-1, 2)
+            _poly(label, hull, ROAD)
+
+
+def _paint_markings(world: World, rng, white, yellow, islands) -> None:
+    degree: dict[int, int] = {}
+    for r in world.roads:
+        degree[r.a] = degree.get(r.a, 0) + 1
+        degree[r.b] = degree.get(r.b, 0) + 1
+    for r in world.roads:
+        if r.base is None or len(r.base) < 3:
+            continue
+        base, normal, w = r.base, _normals(r.base), r.lane_width
+        phase = rng.uniform(0, 60)
+        for direction in ("ab", "ba"):
+            offs = r.offsets(direction)
+            for o1, o2 in zip(offs[:-1], offs[1:]):
+                for piece in _dashes(base + normal * ((o1 + o2) / 2), 20.0, 40.0, phase):
+                    _line(white, piece, 255, 3)
+        hw = r.half_width
+        if r.one_way:
+            _line(yellow, base - normal * (hw - 4), 255, 2)
+            _line(white, base + normal * (hw - 4), 255, 2)
+        elif r.median > 0:
+            for sign in (1, -1):
+                _line(yellow, base + sign * normal * (r.median / 2 - 1), 255, 2)
+        elif r.avenue or r.lanes_ab > 1 or rng.random() < 0.75:
+            for sign in (1, -1):
+                _line(yellow, base + sign * normal * 2.5, 255, 2)
+        if r.avenue and rng.random() < 0.8:
+            for sign in (1, -1):
+                _line(white, base + sign * normal * (hw - 3.5), 255, 2)
+        if r.crosswalks:
+            s = arc_length(r.centre)
+            for j, at, sign in ((r.a, r.trim[0] - 12, 1), (r.b, s[-1] - r.trim[1] + 12, -1)):
+                if degree.get(j, 0) < 3:
+                    continue
+                k = min(max(int(np.searchsorted(s, at)), 1), len(s) - 2)
+                t = r.centre[k + 1] - r.centre[k - 1]
+                t /= max(float(np.linalg.norm(t)), 1e-9)
+                n = np.array([-t[1], t[0]])
+                for u in np.arange(-hw + 4, hw - 3, 11.0):
+                    c = r.centre[k] + n * u
+                    _line(white, np.stack([c - t * 9, c + t * 9]), 255, 6)
+        for direction in ("ab", "ba"):
+            for lane in r.lanes.get(direction, []):
+                if rng.random() < 0.25 and len(lane.points) > 6:
+                    _paint_arrow(white, lane.points[-4], lane.points[-3] - lane.points[-4])
+    for p, d, width in world.stop_lines:
+        n = np.array([-d[1], d[0]])
+        c = p - d * 3
+        _line(white, np.stack([c - n * width / 2, c + n * width / 2]), 255, 5)
+
+
+def _paint_arrow(canvas, at, direction) -> None:
+    t = direction / max(float(np.linalg.norm(direction)), 1e-9)
+    n = np.array([-t[1], t[0]])
+    _line(canvas, np.stack([at - t * 14, at + t * 8]), 255, 3)
+    _poly(canvas, np.stack([at + t * 16, at + t * 6 + n * 5, at + t * 6 - n * 5]), 255)
+
+
+def _paint_parking(lot: np.ndarray, white) -> None:
+    """Stall lines along the lot's long sides."""
+    a, b, c, d = lot
+    length = float(np.linalg.norm(b - a))
+    t = (b - a) / max(length, 1e-9)
+    inward = (d - a) / max(float(np.linalg.norm(d - a)), 1e-9)
+    for u in np.arange(8, length - 8, 18.0):
+        for base, sign in ((a, 1), (d, -1)):
+            p = base + t * u + inward * sign * 2
+            _line(white, np.stack([p, p + inward * sign * 30]), 255, 2)
+
+
+def _car(centre, heading_vec, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    length, width = rng.uniform(27, 34), rng.uniform(12, 14)
+    t = heading_vec / max(float(np.linalg.norm(heading_vec)), 1e-9)
+    body = _rect(centre, t, length, width)
+    glass = _rect(centre + t * length * 0.12, t, length * 0.22, width * 0.8)
+    return body, glass, t
+
+
+def _paint_cars(world: World, style: Style, rng, img, shadow, sun_dir) -> None:
+    g = world.lane_graph
+    nodes = world.ego_candidates
+    lane_km = len(nodes) * 13.3 / 6667.0 * (world.size / (world.size - 2 * 470)) ** 2
+    n_moving = int(rng.poisson(style.cars_per_km * lane_km * 0.5))
+    cars = []
+    if nodes and n_moving:
+        for n in rng.choice(np.asarray(nodes), size=min(n_moving, len(nodes)), replace=False):
+            succ = list(g.successors(n))
+            d = g.nodes[succ[0]]["pos"] - g.nodes[n]["pos"]
+            cars.append((g.nodes[n]["pos"] + rng.normal(0, 1.0, 2), d))
+    for lot in world.parking:
+        a, b, c, d = lot
+        t = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+        inward = (d - a) / max(float(np.linalg.norm(d - a)), 1e-9)
+        for u in np.arange(17, float(np.linalg.norm(b - a)) - 9, 18.0):
+            for base, sign in ((a, 1), (d, -1)):
+                if rng.random() < 0.45:
+                    cars.append((base + t * u + inward * sign * 17, inward))
+    for centre, direction in cars:
+        body, glass, t = _car(centre, direction, rng)
+        _poly(shadow, body + sun_dir * 5, 255)
+        colour = CAR_COLOURS[rng.integers(len(CAR_COLOURS))] * rng.uniform(0.85, 1.1)
+        _poly(img, body, tuple(float(c) for c in colour))
+        _poly(img, glass, (30.0, 32.0, 36.0))
+
+
+def _place_buildings(world: World, style: Style, rng, label, shadow, sun_dir) -> list:
+    """Buildings on free ground; returns roofs [(corners, colour, ridge polygon or None)]."""
+    size = world.size
+    occupied = cv2.dilate((label != GROUND).astype(np.uint8), np.ones((9, 9), np.uint8))
+    count = int(rng.poisson(style.buildings_per_mpx * size * size / 1e6))
+    along = np.array([math.cos(world.angle), math.sin(world.angle)])
+    roofs = []
+    for _ in range(count * 3):
+        if len(roofs) >= count:
+            break
+        c = rng.uniform(0, size, 2)
+        length, width = rng.uniform(50, 190), rng.uniform(45, 130)
+        jitter = rng.normal(0, 0.03)
+        t = along @ np.array([[math.cos(jitter), math.sin(jitter)], [-math.sin(jitter), math.cos(jitter)]])
+        if rng.random() < 0.5:
+            t = np.array([-t[1], t[0]])
+        corners = _rect(c, t, length, width)
+        probe = np.vstack([corners, (corners + c) / 2, c[None]]).astype(int)
+        if (probe < 0).any() or (probe >= size).any() or occupied[probe[:, 1], probe[:, 0]].any():
+            continue
+        _poly(occupied, _rect(c, t, length + 16, width + 16), 1)
+        height = rng.uniform(15, 70)
+        hull = cv2.convexHull(np.vstack([corners, corners + sun_dir * height]).astype(np.float32)).reshape(-1, 2)
+        _poly(shadow, hull, 255)
+        colour = np.array(style.roofs[rng.integers(len(style.roofs))], np.float32) * rng.uniform(0.85, 1.12)
+        ridge = None
+        if rng.random() < 0.5:  # pitched roof: one half darker
+            ridge = np.stack([corners[0], corners[1], c + t * length / 2, c - t * length / 2])
+        roofs.append((corners, colour, ridge))
+    return roofs
+
+
+def _place_trees(world: World, style: Style, rng, label, canopy, tree_shadow, sun_dir, verge_w, side_w) -> None:
+    size = world.size
+    trees = []
+    for r in world.roads:  # street trees along sidewalks: canopies overhang the road
+        pts = _densify(r.centre, 45.0)
+        normal = _normals(pts)
+        for sign in (1, -1):
+            off = r.half_width + verge_w[id(r)] * 0.5 + (side_w[id(r)] if verge_w[id(r)] == 0 else 0)
+            for p, n in zip(pts, normal):
+                if rng.random() < style.street_trees:
+                    trees.append((p + sign * n * (off + rng.normal(0, 3)), rng.uniform(12, 26)))
+    n_free = int(rng.poisson(style.trees_per_mpx * size * size / 1e6))
+    clusters = rng.uniform(0, size, (max(1, n_free // 8), 2))
+    for _ in range(n_free):
+        c = clusters[rng.integers(len(clusters))] + rng.normal(0, 60, 2)
+        xi, yi = int(c[0]), int(c[1])
+        if 0 <= xi < size and 0 <= yi < size and label[yi, xi] in (GROUND, VERGE):
+            trees.append((c, rng.uniform(12, 34)))
+    for c, radius in trees:
+        tone = int(rng.uniform(150, 255))
+        blobs = [(c + rng.normal(0, radius * 0.3, 2), radius * rng.uniform(0.6, 0.9)) for _ in range(4)]
+        for b, rad in blobs:
+            s = b + sun_dir * radius * 1.1
+            cv2.circle(tree_shadow, tuple(int(v) for v in np.round(s * 16)), int(rad * 16), 255, -1, cv2.LINE_8, SHIFT)
+        for b, rad in blobs:
+            cv2.circle(canopy, tuple(int(v) for v in np.round(b * 16)), int(rad * 16), tone, -1, cv2.LINE_8, SHIFT)
