@@ -1,0 +1,69 @@
+"""Compact array form of a lane graph, the input of every metric.
+
+The official evaluator walks networkx graphs in node order and edge order; several of its results
+depend on that order (see ``../shared/golden/README.md``). :class:`GraphArrays` keeps both: node
+``i`` is the i-th node of the graph, ``edges`` lists the directed edges in ``graph.edges()`` order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from algt.graph.io import node_positions
+
+__all__ = ["GraphArrays", "graph_arrays"]
+
+
+@dataclass(frozen=True)
+class GraphArrays:
+    """Node positions and directed edges of one lane graph.
+
+    Attributes:
+        pos: ``(N, 2)`` float64, ``[x, y]`` in pixels of the 256x256 crop (x = column, y = row).
+        edges: ``(E, 2)`` int64 node indices ``(u, v)`` for the edge u -> v, in graph edge order.
+    """
+
+    pos: np.ndarray
+    edges: np.ndarray
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.pos.shape[0])
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.edges.shape[0])
+
+    @classmethod
+    def from_lists(cls, nodes, edges) -> "GraphArrays":
+        """Build from ``[[x, y], ...]`` and ``[[i, j], ...]`` (the golden JSON form)."""
+        pos = np.asarray(nodes, dtype=np.float64).reshape(-1, 2)
+        e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("node coordinates must be finite")
+        if e.size and (e.min() < 0 or e.max() >= len(pos)):
+            raise ValueError("edge refers to a node that does not exist")
+        return cls(pos, e)
+
+
+def graph_arrays(graph, source: str = "graph") -> GraphArrays:
+    """Convert a networkx lane graph to :class:`GraphArrays`.
+
+    Raises ``ValueError`` naming ``source`` when ``graph`` is not a networkx graph or a node has
+    no finite ``pos``. Multigraphs are collapsed to simple graphs (the benchmark uses DiGraphs).
+    """
+    if not isinstance(graph, nx.Graph):
+        raise ValueError(f"{source}: expected a networkx graph, got {type(graph).__name__}")
+    if graph.is_multigraph():
+        graph = nx.DiGraph(graph) if graph.is_directed() else nx.Graph(graph)
+    positions = node_positions(graph, source)
+    index = {node: i for i, node in enumerate(graph.nodes)}
+    if positions:
+        pos = np.array(list(positions.values()), dtype=np.float64).reshape(-1, 2)
+    else:
+        pos = np.zeros((0, 2), dtype=np.float64)
+    edges = np.array([(index[u], index[v]) for u, v in graph.edges()], dtype=np.int64).reshape(-1, 2)
+    return GraphArrays(pos, edges)

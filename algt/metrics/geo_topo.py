@@ -1,0 +1,380 @@
+"""GEO and TOPO precision/recall of the UrbanLaneGraph evaluator, vectorised.
+
+What the reference computes (all lengths in pixels):
+
+1. Each graph becomes a "key graph": every node is keyed by its int-truncated position (nodes in
+   the same pixel merge), direction is kept only to decide the edge order.
+2. The key graph is densified: per undirected key edge, ``L = max(2, int(len) // 2 + 1)`` points
+   including both ends; consecutive points are linked; points outside ``[0, 4096)`` are dropped.
+   Points are identified by value and numbered in order of first appearance.
+3. GEO: candidate pairs (pred point, GT point) with squared distance < 64 are sorted by squared
+   distance (stable: pred point order, then GT point order) and matched greedily one to one.
+   precision = matched / pred points, recall = matched / GT points.
+4. TOPO: at the 0th, 10th, 20th, ... accepted GEO match, the points reachable from each of the
+   two matched points by a stack-based search (accumulated length < 400 before expanding a
+   point) are matched the same greedy way, giving (p, r). TOPO = GEO x mean(p), GEO x mean(r).
+
+Speed: candidate pairs come from KD-trees once; the inner matches reuse them. The greedy matching
+runs as rounds of "locally dominant" pairs in numpy, then a short Python loop. On tree-shaped
+point graphs the stack search is equivalent to a Dijkstra condition (see :func:`_reach_sets`);
+point graphs with cycles use an exact emulation of the reference's stack order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from ._arrays import GraphArrays
+
+__all__ = ["PointGraph", "densify", "geo_topo_metrics", "greedy_match"]
+
+MATCH_RADIUS = 8  # pixels
+TOPO_RADIUS = 400.0  # pixels of accumulated path length
+TOPO_EVERY = 10  # a TOPO evaluation at every 10th accepted GEO match
+_BOUND = 4096  # the reference drops interpolated points outside [0, 4096)
+
+
+@dataclass
+class PointGraph:
+    """Densified, undirected point graph of one lane graph (pixels).
+
+    ``xy[i]`` is the i-th distinct point in order of first appearance; ``segments`` lists the
+    linked point pairs in the order the reference adds them (with repeats and self-pairs).
+    """
+
+    xy: np.ndarray
+    segments: np.ndarray
+    _csgraph: object = field(default=None, repr=False)
+    _labels: np.ndarray | None = field(default=None, repr=False)
+    _cyclic: np.ndarray | None = field(default=None, repr=False)
+    _adjacency: list | None = field(default=None, repr=False)
+
+    @property
+    def num_points(self) -> int:
+        return int(self.xy.shape[0])
+
+    def _build(self) -> None:
+        n = self.num_points
+        seg = self.segments
+        seg = seg[seg[:, 0] != seg[:, 1]]
+        if len(seg):
+            lo = np.minimum(seg[:, 0], seg[:, 1])
+            hi = np.maximum(seg[:, 0], seg[:, 1])
+            pairs = np.unique(lo * n + hi)
+            lo, hi = pairs // n, pairs % n
+        else:
+            lo = hi = np.zeros(0, dtype=np.int64)
+        d = self.xy[lo] - self.xy[hi]
+        weight = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        rows = np.concatenate([lo, hi])
+        cols = np.concatenate([hi, lo])
+        self._csgraph = coo_matrix((np.concatenate([weight, weight]), (rows, cols)), shape=(n, n)).tocsr()
+        n_comp, labels = connected_components(self._csgraph, directed=False)
+        nodes_per = np.bincount(labels, minlength=n_comp)
+        edges_per = np.bincount(labels[lo], minlength=n_comp)
+        self._labels = labels
+        self._cyclic = edges_per > nodes_per - 1
+
+    def reach_sets(self, sources: np.ndarray) -> np.ndarray:
+        """``(len(sources), N)`` bool: the points the reference's stack search visits."""
+        if self._csgraph is None:
+            self._build()
+        sources = np.asarray(sources, dtype=np.int64)
+        out = np.zeros((len(sources), self.num_points), dtype=bool)
+        if len(sources) == 0:
+            return out
+        cyclic = self._cyclic[self._labels[sources]]
+        tree_rows = np.flatnonzero(~cyclic)
+        if len(tree_rows):
+            # On a tree the search reaches every point by its unique path, and a point is visited
+            # iff its parent was expanded, i.e. the parent's path length is < 400. Dijkstra sums
+            # the same edge lengths in the same order, so the comparison is exact.
+            dist, pred = dijkstra(self._csgraph, directed=True, indices=sources[tree_rows],
+                                  return_predecessors=True)
+            parent_dist = np.take_along_axis(dist, np.maximum(pred, 0), axis=1)
+            visited = (pred >= 0) & (parent_dist < TOPO_RADIUS)
+            visited[np.arange(len(tree_rows)), sources[tree_rows]] = True
+            out[tree_rows] = visited
+        for row in np.flatnonzero(cyclic):
+            out[row] = self._stack_search(int(sources[row]))
+        return out
+
+    def _stack_search(self, source: int) -> np.ndarray:
+        """Exact emulation of the reference's depth-first search (graphs with cycles)."""
+        mask = np.zeros(self.num_points, dtype=bool)
+        mask[self.visit_order(source)] = True
+        return mask
+
+    def visit_order(self, source: int) -> list[int]:
+        """Points in the iteration order of the reference's ``list(visited)`` set."""
+        if self._adjacency is None:
+            adjacency: dict[int, list[int]] = {}
+            for a, b in self.segments.tolist():
+                lst = adjacency.setdefault(a, [])
+                if b not in lst:
+                    lst.append(b)
+                lst = adjacency.setdefault(b, [])
+                if a not in lst:
+                    lst.append(a)
+            self._adjacency = [adjacency.get(i, []) for i in range(self.num_points)]
+        adjacency = self._adjacency
+        xs = self.xy[:, 0].tolist()
+        ys = self.xy[:, 1].tolist()
+        visited = set()
+        popped = []
+        stack = [(source, 0.0)]
+        while stack:
+            cur, depth = stack.pop()
+            if cur not in visited:
+                visited.add(cur)
+                popped.append(cur)
+            if depth >= TOPO_RADIUS:
+                continue
+            cx, cy = xs[cur], ys[cur]
+            for nb in adjacency[cur]:
+                if nb in visited:
+                    continue
+                stack.append((nb, depth + math.sqrt((cx - xs[nb]) ** 2 + (cy - ys[nb]) ** 2)))
+        # The reference returns list() of a set of (x, y) tuples: its order follows the tuples'
+        # hashes and insertion history, which a set built the same way reproduces.
+        by_value = {}
+        as_set = set()
+        for k in popped:  # incremental adds, so that the table grows as the reference's does
+            key = (xs[k], ys[k])
+            by_value[key] = k
+            as_set.add(key)
+        return [by_value[p] for p in as_set]
+
+
+def _key_edges(graph: GraphArrays) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """Undirected key edges in the order the reference densifies them."""
+    if graph.num_edges == 0:
+        return []
+    keys = [tuple(k) for k in np.trunc(graph.pos).astype(np.int64).tolist()]
+    neighbors: dict[tuple, list] = {}
+    for u, v in graph.edges.tolist():
+        lst = neighbors.setdefault(keys[u], [])
+        if keys[v] not in lst:
+            lst.append(keys[v])
+    seen = set()
+    order = []
+    for a, nbs in neighbors.items():
+        for b in nbs:
+            if (a, b) in seen or (b, a) in seen:
+                continue
+            seen.add((a, b))
+            order.append((a, b))
+    return order
+
+
+def densify(graph: GraphArrays) -> PointGraph:
+    """The reference's interpolated point graph (pixels), see the module docstring."""
+    key_edges = _key_edges(graph)
+    if not key_edges:
+        return PointGraph(np.zeros((0, 2)), np.zeros((0, 2), dtype=np.int64))
+    ends = np.array(key_edges, dtype=np.float64)  # (K, 2 ends, 2 coords)
+    p1, p2 = ends[:, 0], ends[:, 1]
+    diff = p1 - p2
+    counts = np.maximum(2, np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2).astype(np.int64) // 2 + 1)
+    edge_of = np.repeat(np.arange(len(counts)), counts)
+    starts = np.cumsum(counts) - counts
+    step = np.arange(len(edge_of)) - starts[edge_of]
+    a = 1.0 - step / (counts[edge_of] - 1).astype(np.float64)
+    xy = p1[edge_of] * a[:, None] + p2[edge_of] * (1.0 - a)[:, None]
+    xy = xy + 0.0  # no negative zeros: points are compared by value
+    inside = np.all((xy >= 0) & (xy < _BOUND), axis=1)
+    # segment k links point k-1 and k of the same edge; both ends must be inside
+    seg_valid = (step >= 1) & inside & np.roll(inside, 1)
+    seg_end = np.flatnonzero(seg_valid)
+    if len(seg_end) == 0:
+        return PointGraph(np.zeros((0, 2)), np.zeros((0, 2), dtype=np.int64))
+    flat = np.stack([seg_end - 1, seg_end], axis=1).reshape(-1)
+    values = xy[flat, 0] + 1j * xy[flat, 1]
+    uniq, first, inverse = np.unique(values, return_index=True, return_inverse=True)
+    rank = np.empty(len(uniq), dtype=np.int64)
+    order = np.argsort(first, kind="stable")
+    rank[order] = np.arange(len(uniq))
+    ids = rank[inverse.reshape(-1)]
+    points = xy[flat[first[order]]]
+    return PointGraph(points, ids.reshape(-1, 2))
+
+
+def greedy_match(a: np.ndarray, b: np.ndarray, num_a: int, num_b: int) -> np.ndarray:
+    """Greedy one-to-one matching of candidate pairs given in priority order.
+
+    Returns the positions (ascending) of the accepted pairs: a pair is accepted iff neither of its
+    ends was taken by an earlier accepted pair. Pairs that come first at both of their ends are
+    accepted in bulk (numpy rounds); the rest is finished by a plain loop.
+    """
+    pos = np.arange(len(a))
+    accepted = []
+    while len(a) > 48:
+        m = len(a)
+        ranks = np.arange(m)
+        first_a = np.full(num_a, m)
+        np.minimum.at(first_a, a, ranks)
+        first_b = np.full(num_b, m)
+        np.minimum.at(first_b, b, ranks)
+        dominant = (first_a[a] == ranks) & (first_b[b] == ranks)
+        accepted.append(pos[dominant])
+        used_a = np.zeros(num_a, dtype=bool)
+        used_a[a[dominant]] = True
+        used_b = np.zeros(num_b, dtype=bool)
+        used_b[b[dominant]] = True
+        keep = ~(used_a[a] | used_b[b])
+        a, b, pos = a[keep], b[keep], pos[keep]
+    taken_a, taken_b, rest = set(), set(), []
+    for k, x, y in zip(pos.tolist(), a.tolist(), b.tolist()):
+        if x in taken_a or y in taken_b:
+            continue
+        taken_a.add(x)
+        taken_b.add(y)
+        rest.append(k)
+    accepted.append(np.array(rest, dtype=np.int64))
+    return np.sort(np.concatenate(accepted))
+
+
+def _tie_sensitive(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.ndarray,
+                   num_a: int, num_b: int, check_b: bool) -> bool:
+    """Could another order of equal-distance pairs change the greedy result?
+
+    Pairs are in priority order (``r`` ascending). A pair is *live* when neither end was taken
+    before its group of equal ``r``. If the live pairs of every group are disjoint (on side ``a``,
+    and on side ``b`` when ``check_b``), every order of each group gives the same matching.
+    """
+    m = len(a)
+    if m < 2:
+        return False
+    taken_a = np.full(num_a, m)
+    taken_a[a[accepted]] = accepted
+    taken_b = np.full(num_b, m)
+    taken_b[b[accepted]] = accepted
+    new_group = np.empty(m, dtype=bool)
+    new_group[0] = True
+    new_group[1:] = r[1:] != r[:-1]
+    group = np.cumsum(new_group) - 1
+    group_start = np.flatnonzero(new_group)[group]
+    live = (taken_a[a] >= group_start) & (taken_b[b] >= group_start)
+    sizes = np.bincount(group[live], minlength=group[-1] + 1)
+    if not np.any(sizes > 1):
+        return False
+    g = group[live]
+    for side, n_side in ((a[live], num_a), (b[live], num_b)) if check_b else ((a[live], num_a),):
+        code = np.sort(g * n_side + side)
+        if np.any(code[1:] == code[:-1]):
+            return True
+    return False
+
+
+def _rtree_candidates(indexed: list, queries: list) -> list[tuple[int, int, float]]:
+    """The reference's candidate pairs, in its order (query order, then R-tree order)."""
+    import rtree  # the R-tree's result order breaks ties in the reference
+
+    idx = rtree.index.Index()
+    for k, (x, y) in enumerate(indexed):
+        idx.insert(k, (x - 1, y - 1, x + 1, y + 1))
+    pairs = []
+    m = MATCH_RADIUS
+    for k, (x, y) in enumerate(queries):
+        for n in idx.intersection((x - m, y - m, x + m, y + m)):
+            x2, y2 = indexed[n]
+            d = (x2 - x) ** 2 + (y2 - y) ** 2
+            if d < m * m:
+                pairs.append((k, n, d))
+    pairs.sort(key=lambda p: p[2])
+    return pairs
+
+
+def _greedy_list(pairs) -> list[tuple[int, int]]:
+    taken_a, taken_b, out = set(), set(), []
+    for x, y, _ in pairs:
+        if x in taken_a or y in taken_b:
+            continue
+        taken_a.add(x)
+        taken_b.add(y)
+        out.append((x, y))
+    return out
+
+
+def _candidate_pairs(pred_xy: np.ndarray, gt_xy: np.ndarray):
+    """All (pred point, GT point, squared distance) with squared distance < 64 (pixels^2)."""
+    tree_pred = cKDTree(pred_xy)
+    tree_gt = cKDTree(gt_xy)
+    coo = tree_pred.sparse_distance_matrix(tree_gt, MATCH_RADIUS + 1e-6, output_type="coo_matrix")
+    i, j = coo.row.astype(np.int64), coo.col.astype(np.int64)
+    # the reference's formula, so that ties and the strict bound are bit-identical
+    r = (gt_xy[j, 0] - pred_xy[i, 0]) ** 2 + (gt_xy[j, 1] - pred_xy[i, 1]) ** 2
+    keep = r < MATCH_RADIUS * MATCH_RADIUS
+    return i[keep], j[keep], r[keep]
+
+
+def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
+    """``geo_precision, geo_recall, topo_precision, topo_recall`` exactly as the reference.
+
+    All four are 0 when either densified graph has no point (the reference divides by zero and
+    catches it); TOPO is NaN when no point pair is within 8 px.
+    """
+    pg_pred = densify(pred)
+    pg_gt = densify(gt)
+    n_pred, n_gt = pg_pred.num_points, pg_gt.num_points
+    if n_pred == 0 or n_gt == 0:
+        return {"geo_precision": 0.0, "geo_recall": 0.0, "topo_precision": 0.0, "topo_recall": 0.0}
+    i, j, r = _candidate_pairs(pg_pred.xy, pg_gt.xy)
+    # GEO order: squared distance, then pred point, then GT point (the R-tree's order on ties)
+    order = np.lexsort((j, i, r))
+    i_o, j_o, r_o = i[order], j[order], r[order]
+    accepted = greedy_match(i_o, j_o, n_pred, n_gt)
+    if _tie_sensitive(i_o, j_o, r_o, accepted, n_pred, n_gt, check_b=False):
+        exact = _greedy_list(_rtree_candidates(pg_gt.xy.tolist(), pg_pred.xy.tolist()))
+        src_pred = np.array([p for p, _ in exact], dtype=np.int64)
+        src_gt = np.array([g for _, g in exact], dtype=np.int64)
+    else:
+        src_pred, src_gt = i_o[accepted], j_o[accepted]
+    matched = len(src_pred)
+    geo_precision = matched / n_pred
+    geo_recall = matched / n_gt
+    if matched == 0:
+        nan = float("nan")
+        return {"geo_precision": 0.0, "geo_recall": 0.0, "topo_precision": nan, "topo_recall": nan}
+
+    src_pred, src_gt = src_pred[::TOPO_EVERY], src_gt[::TOPO_EVERY]
+    reach_pred = pg_pred.reach_sets(src_pred)
+    reach_gt = pg_gt.reach_sets(src_gt)
+    # inner matches: squared distance, then GT point, then pred point
+    inner = np.lexsort((i, j, r))
+    ii, jj, rr = i[inner], j[inner], r[inner]
+    cache: dict[bytes, tuple[float, float] | None] = {}
+    ps, rs = [], []
+    for row in range(len(src_pred)):
+        set_pred, set_gt = reach_pred[row], reach_gt[row]
+        n_set_pred, n_set_gt = int(set_pred.sum()), int(set_gt.sum())
+        key = np.packbits(set_pred).tobytes() + b"|" + np.packbits(set_gt).tobytes()
+        if key not in cache:
+            sel = set_pred[ii] & set_gt[jj]
+            a, b, d = jj[sel], ii[sel], rr[sel]
+            acc = greedy_match(a, b, n_gt, n_pred)
+            if _tie_sensitive(a, b, d, acc, n_gt, n_pred, check_b=True):
+                cache[key] = None  # depends on the reference's set and R-tree order
+            else:
+                cache[key] = (len(acc) / n_set_pred, len(acc) / n_set_gt)
+        result = cache[key]
+        if result is None:
+            order_pred = pg_pred.visit_order(int(src_pred[row]))
+            order_gt = pg_gt.visit_order(int(src_gt[row]))
+            pairs = _rtree_candidates(pg_pred.xy[order_pred].tolist(), pg_gt.xy[order_gt].tolist())
+            count = len(_greedy_list(pairs))
+            result = (count / n_set_pred, count / n_set_gt)
+        ps.append(result[0])
+        rs.append(result[1])
+    return {
+        "geo_precision": geo_precision,
+        "geo_recall": geo_recall,
+        "topo_precision": float(geo_precision * np.mean(ps)),
+        "topo_recall": float(geo_recall * np.mean(rs)),
+    }
