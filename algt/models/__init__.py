@@ -1,0 +1,123 @@
+"""ALGT models: ``build_model``, ``build_criterion``, ``build_postprocess`` from config sections.
+
+``model:`` section (``MODEL_DEFAULTS``; None = "the backbone's own default")
+
+=================== ================ ===========================================================
+key                 default          meaning
+=================== ================ ===========================================================
+backbone            pspnet+resnet50  a name of ``algt.models.backbone.list_backbones()``
+encoder             None             PSPNet encoder resnet18/34/50/101/152 (pspnet* backbones;
+                                     None: resnet50 for ``pspnet*``, resnet18 for ``pspnet-r18*``)
+output_stride       None             PSPNet encoder stride 8 (None: 8, the baseline) or 16 (4x
+                                     cheaper layer4, CPU)
+fusion_dim          None             channels of each projected feature in fused backbones (256)
+pretrained          False            ImageNet weights (torchvision download / lite0 wheel)
+weights_path        None             local state_dict of the torchvision ImageNet model
+                                     (``--backbone-weights``), instead of downloading
+input_size          None             side the images are resized to inside the model (None: as
+                                     given); masks come out at this size
+feature_size        None             features adaptively pooled to this side before the
+                                     transformer (None: as the backbone gives them)
+representation      polyline         polyline | bezier
+points              None             polyline points (None: 20) / Bézier degree (None: 10)
+hidden_dim          128              transformer width c
+enc_layers          4                n_enc
+dec_layers          4                n_dec
+num_queries         10               n_Q
+nheads              8                attention heads
+dim_feedforward     1024             transformer feed-forward width
+dropout             0.1              transformer dropout
+=================== ================ ===========================================================
+
+``loss:`` section (``LOSS_DEFAULTS``): ``alpha`` 5.0 (control-point L1 in the matching cost,
+MSE in the loss), ``beta`` 1.0 (existence), ``mask_weight`` 1.0 (BCE of each regressor mask);
+a weight of 0 skips its term (stages: masks only = alpha = beta = 0; paths only = mask_weight 0).
+
+``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
+(``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier), and
+``representation``, which must be the model's: ``build_postprocess({**cfg["postprocess"],
+"representation": cfg["model"]["representation"]})``.
+
+Targets (built by the engine): a list of B dicts with ``points`` float (K_i, n_cp, 2) in [0, 1] (GT
+maximal paths via ``algt.graph.curves.encode_path`` then ``to_normalised``; K_i may be 0),
+optional ``sdf_context``, ``sdf_ego_context`` float (H, W) in [0, 1]. n_cp =
+``num_control_points(model_cfg)``.
+"""
+
+from __future__ import annotations
+
+from algt.graph.aggregate import DEFAULT_D_MAX, DEFAULT_P_MIN
+
+__all__ = ["MODEL_DEFAULTS", "LOSS_DEFAULTS", "POSTPROCESS_DEFAULTS", "resolve", "num_control_points",
+           "build_model", "build_criterion", "build_postprocess"]
+
+MODEL_DEFAULTS = {
+    "backbone": "pspnet+resnet50",
+    "encoder": None,
+    "output_stride": None,
+    "fusion_dim": None,
+    "pretrained": False,
+    "weights_path": None,
+    "input_size": None,
+    "feature_size": None,
+    "representation": "polyline",
+    "points": None,
+    "hidden_dim": 128,
+    "enc_layers": 4,
+    "dec_layers": 4,
+    "num_queries": 10,
+    "nheads": 8,
+    "dim_feedforward": 1024,
+    "dropout": 0.1,
+}
+
+LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0}
+
+POSTPROCESS_DEFAULTS = {"representation": "polyline", "p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX,
+                        "curve_samples": 20}
+
+
+def resolve(cfg: dict | None, defaults: dict, section: str) -> dict:
+    """defaults updated by cfg; a key not in defaults -> ValueError naming it."""
+    cfg = dict(cfg or {})
+    unknown = sorted(set(cfg) - set(defaults))
+    if unknown:
+        raise ValueError(f"unknown {section} config key(s) {unknown}; known keys: {sorted(defaults)}")
+    return {**defaults, **cfg}
+
+
+def num_control_points(cfg: dict | None) -> int:
+    """n_cp of a model config: ``points`` (default 20) for a polyline, degree + 1 (default 11) for a Bézier."""
+    from algt.graph.curves import num_control_points as n_cp
+
+    cfg = resolve(cfg, MODEL_DEFAULTS, "model")
+    points = cfg["points"] if cfg["points"] is not None else (20 if cfg["representation"] == "polyline" else 10)
+    return n_cp(cfg["representation"], points)
+
+
+def build_model(cfg: dict | None = None):
+    """The ``model:`` section -> ALGT (see the table above)."""
+    from algt.models import backbone, position_encoding, transformer
+    from algt.models.algt import ALGT
+
+    cfg = resolve(cfg, MODEL_DEFAULTS, "model")
+    for key in ("input_size", "feature_size"):
+        if cfg[key] is not None and (not isinstance(cfg[key], int) or cfg[key] < 1):
+            raise ValueError(f"model.{key} must be a positive integer or null, got {cfg[key]!r}")
+    return ALGT(backbone.build(cfg), transformer.build(cfg), position_encoding.build(cfg),
+                num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
+                input_size=cfg["input_size"], feature_size=cfg["feature_size"])
+
+
+def build_criterion(cfg: dict | None = None):
+    """The ``loss:`` section -> SetCriterion (with its HungarianMatcher)."""
+    from algt.models import criterion
+
+    return criterion.build(resolve(cfg, LOSS_DEFAULTS, "loss"))
+
+
+def build_postprocess(cfg: dict | None = None):
+    """The ``postprocess:`` section plus the model's ``representation`` -> PostProcess."""
+    from algt.models.algt import PostProcess
+
+    return PostProcess(**resolve(cfg, POSTPROCESS_DEFAULTS, "postprocess"))

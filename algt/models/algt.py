@@ -1,0 +1,127 @@
+"""The ALGT model (backbone -> DETR path predictor) and its post-processing.
+
+``ALGT.forward(images)``: images (B, 3, H, W) float RGB in [0, 1] (the 512x512 context crops),
+resized to ``input_size`` and ImageNet-normalised inside. Returns
+
+- ``pred_logits`` (B, Q): existence logits (sigmoid -> probability the query is a real path),
+- ``pred_points`` (B, Q, n_cp, 2): control points in normalised ROI coordinates
+  (x / 256, y / 256), in [0, 1],
+- with the ego-lane regressor (``model.has_regressor``): ``context_mask`` and ``ego_mask``
+  (B, 1, s, s) logits over the whole context crop, s = ``input_size`` (or H).
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchvision.ops import MLP
+
+from algt.graph.aggregate import DEFAULT_D_MAX, DEFAULT_P_MIN, aggregate_paths
+from algt.graph.curves import REPRESENTATIONS, decode_path, to_pixels
+from algt.models.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
+from algt.models.position_encoding import PositionEncodingSine
+from algt.models.transformer import Transformer
+
+__all__ = ["ALGT", "PostProcess"]
+
+
+class ALGT(nn.Module):
+    def __init__(self, backbone: Backbone, transformer: Transformer, position_encoding: PositionEncodingSine,
+                 num_queries: int = 10, num_control_points: int = 20, input_size: int | None = None,
+                 feature_size: int | None = None):
+        super().__init__()
+        dim = transformer.decoder_norm.normalized_shape[0]
+        self.backbone = backbone
+        self.transformer = transformer
+        self.position_encoding = position_encoding
+        self.input_size = input_size
+        self.feature_size = feature_size
+        self.num_control_points = num_control_points
+        self.input_proj = nn.Conv2d(backbone.num_channels, dim, kernel_size=1)
+        self.query_embed = nn.Embedding(num_queries, dim)
+        self.exist_head = MLP(dim, [dim, 1])
+        self.points_head = MLP(dim, [dim, dim, num_control_points * 2])
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self._regressor_trainable = True
+
+    @property
+    def has_regressor(self) -> bool:
+        return self.backbone.regressor is not None
+
+    def _prepare(self, images: torch.Tensor) -> torch.Tensor:
+        if images.dim() != 4 or images.shape[1] != 3:
+            raise ValueError(f"ALGT expects images (B, 3, H, W) RGB in [0, 1], got shape {tuple(images.shape)}")
+        if not images.is_floating_point():
+            raise ValueError(f"ALGT expects float images in [0, 1], got dtype {images.dtype}")
+        if self.input_size and tuple(images.shape[-2:]) != (self.input_size, self.input_size):
+            images = F.interpolate(images, size=(self.input_size, self.input_size), mode="bilinear",
+                                   align_corners=False, antialias=True)
+        return (images - self.mean) / self.std
+
+    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        out = self.backbone(self._prepare(images))
+        features = out.pop("features")
+        if self.feature_size and tuple(features.shape[-2:]) != (self.feature_size, self.feature_size):
+            features = F.adaptive_avg_pool2d(features, self.feature_size)
+        src = self.input_proj(features)  # (B, c, h, w)
+        pos = self.position_encoding(src)
+        batch = src.shape[0]
+        queries = self.query_embed.weight.unsqueeze(0).expand(batch, -1, -1)
+        hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries)
+        out["pred_logits"] = self.exist_head(hs).squeeze(-1)
+        out["pred_points"] = self.points_head(hs).sigmoid().view(batch, -1, self.num_control_points, 2)
+        return out
+
+    def forward_masks(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Only the ego-lane regressor: ``context_mask`` and ``ego_mask`` logits (B, 1, s, s)."""
+        if not self.has_regressor:
+            raise ValueError("this ALGT backbone has no ego-lane regressor (choose a pspnet backbone)")
+        out = self.backbone.regressor(self._prepare(images))
+        del out["features"]
+        return out
+
+    def set_regressor_trainable(self, trainable: bool) -> None:
+        """Freeze (False: no gradients, BatchNorm/Dropout in eval mode even under ``train()``) or unfreeze the regressor."""
+        if not self.has_regressor:
+            raise ValueError("this ALGT backbone has no ego-lane regressor to freeze or unfreeze")
+        self._regressor_trainable = trainable
+        self.backbone.regressor.requires_grad_(trainable)
+        self.backbone.regressor.train(self.training and trainable)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.has_regressor and not self._regressor_trainable:
+            self.backbone.regressor.eval()
+        return self
+
+
+class PostProcess(nn.Module):
+    """Model outputs -> per image ``{"points": [(m, 2) px], "scores": (Q,), "graph": DiGraph}``.
+
+    ``points`` are every query's decoded path in ROI pixels (a polyline's points, or the Bézier
+    curve sampled at ``curve_samples`` points), ``scores`` the existence probabilities, ``graph``
+    the paths with score >= p_min aggregated (merge radius d_max px) by ``aggregate_paths``.
+    """
+
+    def __init__(self, representation: str = "polyline", p_min: float = DEFAULT_P_MIN,
+                 d_max: float = DEFAULT_D_MAX, curve_samples: int = 20):
+        super().__init__()
+        if representation not in REPRESENTATIONS:
+            raise ValueError(f"unknown representation {representation!r}; choose one of {REPRESENTATIONS}")
+        self.representation = representation
+        self.p_min, self.d_max, self.curve_samples = p_min, d_max, curve_samples
+
+    @torch.no_grad()
+    def forward(self, outputs: dict[str, torch.Tensor]) -> list[dict]:
+        scores = outputs["pred_logits"].float().sigmoid().cpu().numpy()
+        params = to_pixels(outputs["pred_points"].float().cpu().numpy())  # (B, Q, n_cp, 2)
+        results = []
+        for image_scores, image_params in zip(scores, params):
+            paths = [decode_path(p, self.representation, self.curve_samples) for p in image_params]
+            graph: nx.DiGraph = aggregate_paths(paths, image_scores, p_min=self.p_min, d_max=self.d_max)
+            results.append({"points": np.stack(paths), "scores": image_scores, "graph": graph})
+        return results

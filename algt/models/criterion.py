@@ -1,0 +1,88 @@
+"""ALGT's training loss: matched control points, existence of every query, the regressor's masks.
+
+Terms (each a scalar tensor; a term whose weight is 0 is not computed and not returned):
+
+- ``loss_points``: MSE between matched predicted and GT control points (normalised ROI
+  coordinates), mean over the matched points' coordinates; 0 when the batch has no GT path.
+- ``loss_exist``: BCE-with-logits on existence over all B*Q queries, target 1 for matched ones.
+- ``loss_context_mask`` / ``loss_ego_mask``: BCE-with-logits of the mask logits (B, 1, s, s)
+  against ``sdf_context`` / ``sdf_ego_context`` (H, W) in [0, 1], resized to s x s (bilinear,
+  antialiased); only when the outputs contain the mask and every target contains its SDF.
+
+``loss = alpha * loss_points + beta * loss_exist + mask_weight * (loss_context_mask + loss_ego_mask)``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from algt.models.matcher import HungarianMatcher
+
+__all__ = ["SetCriterion", "build"]
+
+_MASKS = (("context_mask", "sdf_context"), ("ego_mask", "sdf_ego_context"))
+
+
+class SetCriterion(nn.Module):
+    def __init__(self, matcher: HungarianMatcher, alpha: float = 1.0, beta: float = 1.0, mask_weight: float = 1.0):
+        super().__init__()
+        self.matcher = matcher
+        self.alpha = alpha
+        self.beta = beta
+        self.mask_weight = mask_weight
+
+    def forward(self, outputs: dict, targets: list[dict]) -> dict[str, torch.Tensor]:
+        """outputs: the model's dict (``pred_logits``/``pred_points`` and/or the masks); targets: see module doc."""
+        losses: dict[str, torch.Tensor] = {}
+        total = None
+        if "pred_logits" in outputs and (self.alpha or self.beta):
+            losses.update(self._path_losses(outputs, targets))
+        if self.mask_weight:
+            for key, target_key in _MASKS:
+                if key in outputs and targets and all(target_key in t for t in targets):
+                    losses[f"loss_{key}"] = self._mask_loss(outputs[key], [t[target_key] for t in targets])
+        weights = {"loss_points": self.alpha, "loss_exist": self.beta,
+                   "loss_context_mask": self.mask_weight, "loss_ego_mask": self.mask_weight}
+        for name, value in losses.items():
+            total = weights[name] * value if total is None else total + weights[name] * value
+        if total is None:
+            raise ValueError("SetCriterion has nothing to compute: all weights are 0 or the outputs/targets "
+                             "lack the terms they weight (masks need sdf_context/sdf_ego_context targets)")
+        losses["loss"] = total
+        return losses
+
+    def _path_losses(self, outputs: dict, targets: list[dict]) -> dict[str, torch.Tensor]:
+        logits, points = outputs["pred_logits"], outputs["pred_points"]
+        indices = self.matcher(outputs, targets)
+        batch_idx = torch.cat([torch.full_like(q, b) for b, (q, _) in enumerate(indices)]).to(logits.device)
+        query_idx = torch.cat([q for q, _ in indices]).to(logits.device)
+        losses = {}
+        if self.alpha:
+            if len(query_idx):
+                matched = points[batch_idx, query_idx]
+                gt = torch.cat([t["points"][g] for t, (_, g) in zip(targets, indices)]).to(matched)
+                losses["loss_points"] = F.mse_loss(matched, gt)
+            else:
+                losses["loss_points"] = points.sum() * 0.0  # keeps the graph connected for DDP
+        if self.beta:
+            exist = torch.zeros_like(logits)
+            exist[batch_idx, query_idx] = 1.0
+            losses["loss_exist"] = F.binary_cross_entropy_with_logits(logits, exist)
+        return losses
+
+    @staticmethod
+    def _mask_loss(logits: torch.Tensor, sdfs: list[torch.Tensor]) -> torch.Tensor:
+        target = torch.stack([s.to(logits.device, torch.float32) for s in sdfs])[:, None]  # (B, 1, H, W)
+        if target.shape[-2:] != logits.shape[-2:]:
+            target = F.interpolate(target, size=logits.shape[-2:], mode="bilinear", align_corners=False,
+                                   antialias=True).clamp_(0.0, 1.0)
+        return F.binary_cross_entropy_with_logits(logits.float(), target)
+
+
+def build(cfg: dict) -> SetCriterion:
+    """cfg: the ``loss`` section (alpha, beta, mask_weight); alpha and beta also weight the matching cost."""
+    from algt.models import matcher
+
+    return SetCriterion(matcher.build(cfg), alpha=cfg["alpha"], beta=cfg["beta"], mask_weight=cfg["mask_weight"])

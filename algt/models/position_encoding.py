@@ -1,0 +1,50 @@
+"""Fixed 2D sine positional encoding of a feature map (the formula of DETR, Carion et al. 2020).
+
+For a map of h x w cells, cell (row i, column j) gets normalised coordinates
+``y = (i + 1) / h * 2 pi`` and ``x = (j + 1) / w * 2 pi``; each is encoded by ``dim / 2`` channels
+``sin(y / T^(2k / (dim/2)))`` (even channels) and ``cos(...)`` (odd channels), ``T = 10000``, and the
+y half comes first.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+__all__ = ["PositionEncodingSine", "build"]
+
+
+class PositionEncodingSine(nn.Module):
+    """features (B, C, h, w) -> positional encoding (1, dim, h, w), same dtype and device."""
+
+    def __init__(self, dim: int = 128, temperature: float = 10000.0):
+        super().__init__()
+        if dim % 4:
+            raise ValueError(f"sine position encoding needs dim divisible by 4, got {dim}")
+        self.dim = dim
+        self.temperature = temperature
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        h, w = features.shape[-2:]
+        device = features.device
+        half = self.dim // 2
+        eps = 1e-6
+        y = torch.arange(1, h + 1, dtype=torch.float32, device=device) / (h + eps) * 2 * math.pi
+        x = torch.arange(1, w + 1, dtype=torch.float32, device=device) / (w + eps) * 2 * math.pi
+        k = torch.arange(half, dtype=torch.float32, device=device)
+        freq = self.temperature ** (2 * torch.div(k, 2, rounding_mode="floor") / half)  # (half,)
+
+        def encode(coord: torch.Tensor) -> torch.Tensor:  # (n,) -> (n, half), sin/cos interleaved
+            angles = coord[:, None] / freq
+            return torch.stack([angles[:, 0::2].sin(), angles[:, 1::2].cos()], dim=2).flatten(1)
+
+        pos_y = encode(y)[:, None, :].expand(h, w, half)
+        pos_x = encode(x)[None, :, :].expand(h, w, half)
+        pos = torch.cat([pos_y, pos_x], dim=2).permute(2, 0, 1)  # (dim, h, w)
+        return pos.unsqueeze(0).to(features.dtype)
+
+
+def build(cfg: dict) -> PositionEncodingSine:
+    return PositionEncodingSine(dim=cfg["hidden_dim"])
