@@ -1,0 +1,67 @@
+"""``algt train``: train ALGT from a config file (single process or torchrun/DDP)."""
+
+from __future__ import annotations
+
+HELP = "train the ALGT model from a config (stages, checkpoints, validation, resume, DDP)"
+DESCRIPTION = """\
+Train as the config says: DEFAULTS <- the YAML file (and its 'base:') <- key=value overrides.
+Writes to --out: config.yaml (the resolved config), checkpoint-last.pt, checkpoint-best.pt (by
+train.best_metric on the validation split), metrics.jsonl and TensorBoard events (tensorboard/).
+
+examples:
+  # single process (CPU or one GPU)
+  algt train --config configs/demo.yaml --out runs/demo
+  algt train --config configs/paper/default.yaml data.train_dir=data/train data.val_dir=data/val \\
+      train.amp=bf16 --out runs/paper
+  # overrides, and continuing a killed run (same result as an uninterrupted one)
+  algt train --config configs/demo.yaml model.hidden_dim=64 train.lr=3e-4 --out runs/demo64
+  algt train --config configs/demo.yaml --out runs/demo --resume runs/demo/checkpoint-last.pt
+  # several GPUs (nccl) or CPU processes (gloo) on one machine, DistributedDataParallel
+  torchrun --nproc_per_node 4 -m algt train --config configs/paper/default.yaml --out runs/paper
+  # multi-node: the same on each node
+  torchrun --nnodes 2 --node_rank 0 --nproc_per_node 8 --master_addr HOST --master_port 29500 \\
+      -m algt train --config configs/paper/default.yaml --out runs/paper
+  # no internet: pretrained backbone weights from a file
+  algt train --config configs/paper/default.yaml --backbone-weights resnet50.pth --out runs/paper
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--config", default=None, help="YAML config (default: the built-in DEFAULTS)")
+    parser.add_argument("overrides", nargs="*", metavar="key=value",
+                        help="dotted config overrides, e.g. model.hidden_dim=64 train.lr=3e-4")
+    parser.add_argument("--out", default="runs/train", help="output directory (default runs/train)")
+    parser.add_argument("--resume", default=None, metavar="CKPT", help="continue from this checkpoint")
+    parser.add_argument("--backbone-weights", default=None, metavar="PATH",
+                        help="pretrained backbone weights file (sets model.weights_path)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs only)")
+
+
+def run(args) -> int:
+    import sys
+
+    from algt import distributed
+    from algt.config import load_config
+    from algt.engine import NonFiniteLossError, fit
+
+    overrides = list(args.overrides)
+    if args.backbone_weights:
+        overrides.append(f"model.weights_path={args.backbone_weights}")
+    cfg = load_config(args.config, overrides)
+    if args.resume:
+        from algt.checkpoint import load_checkpoint
+
+        saved = load_checkpoint(args.resume)["config"]
+        if saved.get("stages") != cfg["stages"] or saved.get("model") != cfg["model"]:
+            raise ValueError(f"{args.resume}: checkpoint was trained with another model or stages "
+                             "than this config; resume with the run's config.yaml")
+    try:
+        fit(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    except NonFiniteLossError as exc:
+        print(f"algt train: error: {exc}", file=sys.stderr)
+        return 3
+    finally:
+        distributed.cleanup()
+    if distributed.is_main_process():
+        print(f"done: checkpoints, config.yaml and metrics.jsonl in {args.out}")
+    return 0

@@ -1,0 +1,224 @@
+"""Training configuration: every key with its default in one place (:data:`DEFAULTS`).
+
+A run's config is ``DEFAULTS``, updated by a YAML file (``configs/*.yaml``), updated by dotted
+``key=value`` overrides from the command line (``model.hidden_dim=64 train.lr=3e-4``). A YAML file
+may name another with ``base: other.yaml`` (relative to itself); the base is applied first. A key
+that is not in ``DEFAULTS`` is an error naming the key and the file it came from. The resolved
+config is a plain dict of str/int/float/bool/None/list/dict, so that it can be stored in a
+checkpoint read with ``torch.load(weights_only=True)`` and saved as YAML next to the checkpoints.
+
+``stages`` is a list of dicts, each with the keys of :data:`STAGE_DEFAULTS`; a stage's ``losses``
+overrides the ``loss`` section for that stage (e.g. ``{mask_weight: 0}`` trains the paths only).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+__all__ = ["DEFAULTS", "STAGE_DEFAULTS", "load_config", "apply_overrides", "merge", "save_config",
+           "validate", "total_steps"]
+
+
+def _defaults() -> dict:
+    from algt.models import LOSS_DEFAULTS, MODEL_DEFAULTS, POSTPROCESS_DEFAULTS
+
+    postprocess = {k: v for k, v in POSTPROCESS_DEFAULTS.items() if k != "representation"}  # = the model's
+    return {
+        "seed": 0,
+        "model": copy.deepcopy(dict(MODEL_DEFAULTS)),
+        "loss": copy.deepcopy(dict(LOSS_DEFAULTS)),
+        "postprocess": copy.deepcopy(postprocess),
+        "data": {
+            "train_dir": None,        # directory of samples (algt.data.sample format)
+            "val_dir": None,          # directory of samples for validation (None: no validation)
+            "stream": False,          # train on the synthetic stream instead of train_dir
+            "stream_split": "train",
+            "val_samples": 0,         # >0 and no val_dir: validate on this many synthetic val samples
+            "batch_size": 8,          # per process
+            "num_workers": 0,
+            "augment": {
+                "enabled": True,
+                "brightness": 0.2,    # multiplicative jitter, +-
+                "contrast": 0.2,
+                "saturation": 0.2,
+                "hue": 0.02,          # fraction of the hue circle, +-
+                "blur_prob": 0.2,
+                "blur_sigma": 1.0,    # pixels, max
+                "noise_std": 0.02,    # additive Gaussian noise on [0, 1] images
+            },
+        },
+        "train": {
+            "lr": 1e-4,
+            "backbone_lr": 1e-5,      # learning rate of the (pretrained) backbone parameters
+            "weight_decay": 1e-4,
+            "warmup_steps": 100,      # linear warm-up at the start of every stage, then cosine
+            "min_lr_ratio": 0.01,     # cosine floor as a fraction of the peak learning rate
+            "grad_clip": 0.1,         # max gradient L2 norm (0: off)
+            "amp": "none",            # none | bf16 | fp16 (fp16 on CUDA only)
+            "device": "auto",         # auto | cpu | cuda
+            "log_every": 10,          # steps between metrics-log lines
+            "val_every": 500,         # steps between validations (0: only at the end)
+            "ckpt_every": 500,        # steps between checkpoint-last.pt writes (0: only at the end)
+            "best_metric": "apls",    # validation metric that selects checkpoint-best.pt
+            "best_mode": "max",       # max | min
+            "threads": 0,             # torch.set_num_threads (0: leave as is)
+        },
+        "stages": [
+            {"name": "paths", "steps": 1000, "losses": {}, "freeze_regressor": False, "lr_scale": 1.0},
+        ],
+    }
+
+
+STAGE_DEFAULTS = {"name": "stage", "steps": 1000, "losses": {}, "freeze_regressor": False, "lr_scale": 1.0}
+
+
+class _LazyDefaults(Mapping):
+    """:data:`DEFAULTS` is built on first use (it needs ``algt.models``, which imports torch)."""
+
+    _value: dict | None = None
+
+    def _get(self) -> dict:
+        if self._value is None:
+            self._value = _defaults()
+        return self._value
+
+    def __getitem__(self, key):
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self):
+        return len(self._get())
+
+    def __repr__(self):
+        return repr(self._get())
+
+
+DEFAULTS: Mapping[str, Any] = _LazyDefaults()
+
+
+def _check_stage(stage: Any, where: str, loss_keys: Iterable[str]) -> dict:
+    if not isinstance(stage, Mapping):
+        raise ValueError(f"{where}: a stage must be a mapping with keys {sorted(STAGE_DEFAULTS)}, got {stage!r}")
+    unknown = sorted(set(stage) - set(STAGE_DEFAULTS))
+    if unknown:
+        raise ValueError(f"{where}: unknown stage key {unknown[0]!r} (known: {sorted(STAGE_DEFAULTS)})")
+    out = {**copy.deepcopy(STAGE_DEFAULTS), **copy.deepcopy(dict(stage))}
+    bad = sorted(set(out["losses"] or {}) - set(loss_keys))
+    if bad:
+        raise ValueError(f"{where}: unknown loss key {bad[0]!r} in stage {out['name']!r} "
+                         f"(known: {sorted(loss_keys)})")
+    out["losses"] = dict(out["losses"] or {})
+    if not isinstance(out["steps"], int) or out["steps"] < 0:
+        raise ValueError(f"{where}: stage {out['name']!r} needs steps >= 0, got {out['steps']!r}")
+    return out
+
+
+def merge(base: dict, update: Mapping, where: str, prefix: str = "") -> dict:
+    """``base`` updated recursively by ``update``; a key missing in ``base`` is a ValueError."""
+    out = copy.deepcopy(base)
+    for key, value in update.items():
+        dotted = f"{prefix}{key}"
+        if key not in out:
+            raise ValueError(f"{where}: unknown config key {dotted!r}")
+        if isinstance(out[key], dict) and isinstance(value, Mapping) and key != "losses":
+            out[key] = merge(out[key], value, where, dotted + ".")
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> list[tuple[dict, str]]:
+    """The YAML file and its ``base:`` chain, base first: [(mapping, file name), ...]."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: config file not found")
+    if path.resolve() in seen:
+        raise ValueError(f"{path}: 'base:' cycle through {[str(p) for p in seen]}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a config must be a mapping, got {type(data).__name__}")
+    chain: list[tuple[dict, str]] = []
+    base = data.pop("base", None)
+    if base is not None:
+        chain = _read_yaml(path.parent / base, seen + (path.resolve(),))
+    return chain + [(data, str(path))]
+
+
+def _parse_value(text: str) -> Any:
+    return yaml.safe_load(text) if text != "" else ""
+
+
+def apply_overrides(cfg: dict, overrides: Iterable[str], where: str = "command line") -> dict:
+    """Apply ``key.sub=value`` strings (values parsed as YAML: ``3e-4``, ``true``, ``[1, 2]``)."""
+    cfg = copy.deepcopy(cfg)
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"{where}: override {item!r} is not of the form key=value")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = cfg
+        for i, part in enumerate(parts):
+            if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+                part = int(part)
+            elif not isinstance(node, dict) or part not in node:
+                if isinstance(node, dict) and "losses" == (parts[i - 1] if i else None):
+                    pass  # stage loss overrides may add a key; validated below
+                else:
+                    raise ValueError(f"{where}: unknown config key {key!r}")
+            if i == len(parts) - 1:
+                node[part] = _parse_value(text)
+            else:
+                node = node[part]
+    return cfg
+
+
+def validate(cfg: dict, where: str) -> dict:
+    """Check the sections' keys and the stages; return ``cfg`` with every stage completed."""
+    merge(dict(DEFAULTS), {k: v for k, v in cfg.items() if k != "stages"}, where)
+    cfg = copy.deepcopy(cfg)
+    if not isinstance(cfg["stages"], list) or not cfg["stages"]:
+        raise ValueError(f"{where}: 'stages' must be a non-empty list")
+    cfg["stages"] = [_check_stage(s, where, cfg["loss"]) for s in cfg["stages"]]
+    if cfg["train"]["amp"] not in ("none", "bf16", "fp16"):
+        raise ValueError(f"{where}: train.amp must be none, bf16 or fp16, got {cfg['train']['amp']!r}")
+    if cfg["train"]["best_mode"] not in ("max", "min"):
+        raise ValueError(f"{where}: train.best_mode must be max or min, got {cfg['train']['best_mode']!r}")
+    return cfg
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: Iterable[str] = ()) -> dict:
+    """DEFAULTS <- YAML ``path`` (and its bases) <- ``overrides``; validated, as plain dicts."""
+    cfg = copy.deepcopy(dict(DEFAULTS))
+    if path is not None:
+        for data, name in _read_yaml(Path(path)):
+            stages = data.pop("stages", None)
+            cfg = merge(cfg, data, name)
+            if stages is not None:
+                cfg["stages"] = [_check_stage(s, name, cfg["loss"]) for s in (stages or [])]
+    cfg = validate(cfg, str(path) if path else "defaults")
+    overrides = list(overrides)
+    if overrides:
+        cfg = validate(apply_overrides(cfg, overrides), "command line")
+    return cfg
+
+
+def save_config(cfg: Mapping, path: str | os.PathLike) -> None:
+    """Write the resolved config as YAML (atomically)."""
+    from algt.graph.io import atomic_write_bytes
+
+    atomic_write_bytes(path, yaml.safe_dump(dict(cfg), sort_keys=False).encode())
+
+
+def total_steps(cfg: Mapping) -> int:
+    """Optimisation steps of the whole run: the sum over its stages."""
+    return sum(int(s["steps"]) for s in cfg["stages"])

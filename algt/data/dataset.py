@@ -1,0 +1,191 @@
+"""Training data: samples as (image, target) pairs, deterministic batch order, augmentation.
+
+One item is ``(image, target)``:
+
+* ``image``: float32 tensor (3, 512, 512) in [0, 1], the RGB context crop;
+* ``target``: dict with ``points`` float32 (K, n_cp, 2), the K maximal GT paths in the model's
+  representation, normalised to [0, 1] of the ROI (``x / 256``, ``y / 256``); ``sdf_context`` and
+  ``sdf_ego_context`` float32 (512, 512) in [0, 1] (PNG / 255); ``graph`` (the GT DiGraph, ROI
+  pixels) and ``sample_id``.
+
+The batch order depends only on ``(seed, step, rank)`` (:class:`StepBatchSampler`, and the stream
+adapter :class:`SyntheticStreamDataset`), so a resumed run sees the same batches as an uninterrupted
+one. Augmentation is photometric only (colour jitter, blur, noise): the ego geometry and the driving
+direction stay valid. Flips are not offered: mirroring an aerial image swaps right- and left-hand
+traffic, which the real data never shows.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Iterator, Mapping
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, IterableDataset, Sampler
+
+from algt.data.sample import Sample, list_samples, read_sample
+from algt.graph.curves import encode_path, num_control_points, to_normalised
+from algt.graph.paths import graph_paths_points
+
+__all__ = ["sample_to_item", "SampleDirDataset", "SyntheticStreamDataset", "StepBatchSampler",
+           "augment_image", "collate_fn", "city_of"]
+
+_MIX = 0x9E3779B97F4A7C15  # odd 64-bit constant: mixes (seed, position) into one seed
+
+
+def _mix(*values: int) -> int:
+    out = 0
+    for v in values:
+        out = (out * _MIX + int(v) + 1) % (1 << 63)
+    return out
+
+
+def city_of(sample_id: str) -> str:
+    """City of an UrbanLaneGraph-style sample id (``austin_40_...`` -> ``austin``)."""
+    return sample_id.split("_", 1)[0]
+
+
+def augment_image(image: torch.Tensor, cfg: Mapping, rng: np.random.Generator) -> torch.Tensor:
+    """Photometric augmentation of (3, H, W) float [0, 1]: colour jitter, blur, noise."""
+    import torchvision.transforms.functional as TF
+
+    def factor(spread: float) -> float:
+        return float(rng.uniform(1.0 - spread, 1.0 + spread))
+
+    image = TF.adjust_brightness(image, factor(cfg["brightness"]))
+    image = TF.adjust_contrast(image, factor(cfg["contrast"]))
+    image = TF.adjust_saturation(image, factor(cfg["saturation"]))
+    if cfg["hue"] > 0:
+        image = TF.adjust_hue(image, float(rng.uniform(-cfg["hue"], cfg["hue"])))
+    if rng.random() < cfg["blur_prob"] and cfg["blur_sigma"] > 0:
+        sigma = float(rng.uniform(0.1, cfg["blur_sigma"]))
+        image = TF.gaussian_blur(image, kernel_size=2 * int(np.ceil(3 * sigma)) + 1, sigma=sigma)
+    if cfg["noise_std"] > 0:
+        noise = rng.normal(0.0, cfg["noise_std"], size=image.shape).astype(np.float32)
+        image = image + torch.from_numpy(noise)
+    return image.clamp_(0.0, 1.0)
+
+
+def sample_to_item(sample: Sample, representation: str, n: int | None, augment: Mapping | None = None,
+                   rng: np.random.Generator | None = None) -> tuple[torch.Tensor, dict]:
+    """A :class:`Sample` -> ``(image, target)`` (module docstring); augmented if ``augment`` is on."""
+    rgb = np.asarray(sample.rgb_context)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] != rgb.shape[1]:
+        raise ValueError(f"sample {sample.sample_id}: expected an RGB context image (512, 512, 3), got {rgb.shape}")
+    image = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255.0)
+    if augment is not None and augment.get("enabled", True):
+        image = augment_image(image, augment, rng if rng is not None else np.random.default_rng())
+    if n is None:  # the representation's default, as in algt.graph.curves.encode_path
+        n = 20 if representation == "polyline" else 10
+    paths = [to_normalised(encode_path(p, representation, n)) for p in graph_paths_points(sample.graph)]
+    n_cp = num_control_points(representation, n)
+    points = np.stack(paths) if paths else np.zeros((0, n_cp, 2))
+    target = {
+        "points": torch.from_numpy(points.astype(np.float32)),
+        "sdf_context": torch.from_numpy(np.asarray(sample.sdf_context, dtype=np.float32) / 255.0),
+        "sdf_ego_context": torch.from_numpy(np.asarray(sample.sdf_ego_context, dtype=np.float32) / 255.0),
+        "graph": sample.graph,
+        "sample_id": sample.sample_id,
+    }
+    return image, target
+
+
+class SampleDirDataset(Dataset):
+    """Samples of one directory (synthetic or prepared real, :func:`algt.data.sample.read_sample`).
+
+    Indexed by ``i`` or by ``(i, augment_seed)`` (what :class:`StepBatchSampler` yields): the seed
+    fixes the augmentation of that draw, whichever worker process loads it.
+    """
+
+    def __init__(self, root: str | os.PathLike, representation: str = "polyline", n: int = 20,
+                 augment: Mapping | None = None, with_targets: bool = True):
+        self.root = os.fspath(root)
+        self.ids = list_samples(root)
+        if not self.ids:
+            raise FileNotFoundError(f"{root}: no complete samples (*-graph.gpickle) in this directory")
+        self.representation, self.n = representation, n
+        self.augment = augment
+        self.with_targets = with_targets
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, index) -> tuple[torch.Tensor, dict]:
+        i, seed = index if isinstance(index, tuple) else (index, None)
+        sample = read_sample(self.root, self.ids[i], with_targets=self.with_targets)
+        augment = self.augment if seed is not None else None
+        return sample_to_item(sample, self.representation, self.n, augment, np.random.default_rng(seed))
+
+
+class StepBatchSampler(Sampler):
+    """Endless batches of ``(index, augment_seed)``; batch ``s`` of rank ``r`` depends only on
+    ``(seed, s, r)``. Global draw ``g = (s * world + r) * batch + j`` takes element ``g % n`` of the
+    permutation of epoch ``g // n``, so the ranks split every epoch without overlap."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, start_step: int = 0, rank: int = 0,
+                 world_size: int = 1):
+        if n <= 0:
+            raise ValueError("StepBatchSampler needs at least one sample")
+        self.n, self.batch_size, self.seed = n, batch_size, seed
+        self.start_step, self.rank, self.world_size = start_step, rank, world_size
+        self._perm: tuple[int, torch.Tensor] | None = None
+
+    def _permutation(self, epoch: int) -> torch.Tensor:
+        if self._perm is None or self._perm[0] != epoch:
+            g = torch.Generator().manual_seed(_mix(self.seed, epoch))
+            self._perm = (epoch, torch.randperm(self.n, generator=g))
+        return self._perm[1]
+
+    def batch(self, step: int) -> list[tuple[int, int]]:
+        out = []
+        for j in range(self.batch_size):
+            g = (step * self.world_size + self.rank) * self.batch_size + j
+            out.append((int(self._permutation(g // self.n)[g % self.n]), _mix(self.seed, g, 1)))
+        return out
+
+    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
+        step = self.start_step
+        while True:
+            yield self.batch(step)
+            step += 1
+
+
+class SyntheticStreamDataset(IterableDataset):
+    """The synthetic stream as collated training batches, deterministic in ``(seed, rank, step)``.
+
+    Draw ``k`` of rank ``r`` is the first sample of ``SyntheticStream(seed=mix(seed, r, k))``; the
+    batch of step ``s`` holds draws ``s * batch_size ... (s + 1) * batch_size - 1``. It yields whole
+    batches (use ``DataLoader(batch_size=None)``): worker ``w`` of ``W`` makes the batches of steps
+    ``start_step + w + i * W``, which the DataLoader returns in step order, and a resumed run starts
+    at the step where the killed one stopped.
+    """
+
+    def __init__(self, seed: int, split: str = "train", representation: str = "polyline", n: int = 20,
+                 augment: Mapping | None = None, rank: int = 0, batch_size: int = 8, start_step: int = 0):
+        self.seed, self.split = seed, split
+        self.representation, self.n, self.augment = representation, n, augment
+        self.rank, self.batch_size, self.start_step = rank, batch_size, start_step
+
+    def sample(self, draw: int) -> Sample:
+        from algt.data.synthetic import SyntheticStream
+
+        return next(iter(SyntheticStream(seed=_mix(self.seed, self.rank, draw), split=self.split)))
+
+    def item(self, draw: int) -> tuple[torch.Tensor, dict]:
+        rng = np.random.default_rng(_mix(self.seed, self.rank, draw, 2))
+        return sample_to_item(self.sample(draw), self.representation, self.n, self.augment, rng)
+
+    def __iter__(self) -> Iterator[tuple[torch.Tensor, list[dict]]]:
+        info = torch.utils.data.get_worker_info()
+        worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        step = self.start_step + worker
+        while True:
+            yield collate_fn([self.item(step * self.batch_size + j) for j in range(self.batch_size)])
+            step += workers
+
+
+def collate_fn(batch: list[tuple[torch.Tensor, dict]]) -> tuple[torch.Tensor, list[dict]]:
+    """Stack the images (B, 3, 512, 512); keep the targets as a list of dicts (K_i varies)."""
+    images, targets = zip(*batch)
+    return torch.stack(images), list(targets)

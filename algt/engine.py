@@ -1,0 +1,456 @@
+"""Training and evaluation loops (the CLI lives in ``algt/commands/train.py``).
+
+* :func:`train_one_epoch` runs a number of optimisation steps on an iterator of batches;
+* :func:`evaluate` predicts graphs for a loader and scores them with the official metrics
+  (:mod:`algt.metrics`), pooled per city and over all samples;
+* :func:`fit` is a whole run: stages from the config, AdamW with a warm-up + cosine schedule per
+  stage, gradient clipping, autocast (bf16 on CPU, fp16/bf16 on CUDA), DDP under torchrun,
+  periodic validation, ``checkpoint-last.pt`` / ``checkpoint-best.pt``, ``metrics.jsonl`` and
+  TensorBoard events in the output directory, and ``--resume``.
+
+Steps are counted globally over the stages; the batch of step ``s`` depends only on the seed and
+``s`` (:mod:`algt.data.dataset`), and the RNG states are part of the checkpoint, so a run resumed
+from a checkpoint ends with the same weights as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import random
+import time
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Mapping
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from algt import distributed as dist_utils
+from algt import models
+from algt.checkpoint import load_checkpoint, save_checkpoint, set_rng_state
+from algt.config import save_config, total_steps
+from algt.data.dataset import (SampleDirDataset, StepBatchSampler, SyntheticStreamDataset, city_of,
+                               collate_fn, sample_to_item)
+
+__all__ = ["NonFiniteLossError", "autocast", "build_optimizer", "build_scheduler", "stage_at",
+           "train_one_epoch", "predict_batch", "evaluate", "pool_metrics", "fit"]
+
+LAST = "checkpoint-last.pt"
+BEST = "checkpoint-best.pt"
+
+
+class NonFiniteLossError(RuntimeError):
+    """The loss became NaN or infinite: the run stops, the last good checkpoint stays."""
+
+
+# ----------------------------------------------------------------------------- building blocks
+
+def autocast(device: torch.device, amp: str):
+    """Autocast context for ``train.amp`` (none | bf16 | fp16); fp16 needs CUDA."""
+    if amp == "none":
+        return contextlib.nullcontext()
+    if amp == "fp16" and device.type != "cuda":
+        raise ValueError("train.amp=fp16 needs a CUDA device; use train.amp=bf16 on CPU")
+    return torch.autocast(device_type=device.type, dtype=torch.float16 if amp == "fp16" else torch.bfloat16)
+
+
+def build_optimizer(model: torch.nn.Module, cfg_train: Mapping) -> torch.optim.AdamW:
+    """AdamW over all parameters; those of ``*backbone*`` modules use ``train.backbone_lr``.
+
+    Frozen parameters stay in the optimizer: AdamW skips a parameter whose grad is None, so a
+    stage may freeze and a later one unfreeze without rebuilding the optimizer (or its state).
+    """
+    backbone, rest = [], []
+    for name, p in model.named_parameters():
+        (backbone if "backbone" in name else rest).append(p)
+    groups = [{"params": rest, "lr": cfg_train["lr"]}]
+    if backbone:
+        groups.append({"params": backbone, "lr": cfg_train["backbone_lr"]})
+    return torch.optim.AdamW(groups, lr=cfg_train["lr"], weight_decay=cfg_train["weight_decay"])
+
+
+def stage_at(stages: list[Mapping], step: int) -> tuple[int, int]:
+    """``(stage index, step within the stage)`` of global step ``step``."""
+    start = 0
+    for i, stage in enumerate(stages):
+        if step < start + stage["steps"]:
+            return i, step - start
+        start += stage["steps"]
+    return len(stages), step - start
+
+
+def build_scheduler(optimizer, stages: list[Mapping], warmup_steps: int, min_lr_ratio: float):
+    """Per stage: linear warm-up over ``warmup_steps`` then cosine decay to ``min_lr_ratio``,
+    times the stage's ``lr_scale``."""
+
+    def factor(step: int) -> float:
+        i, local = stage_at(stages, step)
+        if i >= len(stages):
+            return min_lr_ratio
+        n = stages[i]["steps"]
+        warm = min(warmup_steps, max(n // 2, 1))
+        if local < warm:
+            f = (local + 1) / warm
+        else:
+            progress = (local - warm) / max(n - warm, 1)
+            f = min_lr_ratio + (1 - min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+        return f * float(stages[i].get("lr_scale", 1.0))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def _to_device(images: torch.Tensor, targets: list[dict], device: torch.device):
+    moved = [{k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in t.items()}
+             for t in targets]
+    return images.to(device, non_blocking=True), moved
+
+
+def _float_outputs(outputs: Mapping) -> dict:
+    return {k: (v.float() if torch.is_tensor(v) and v.is_floating_point() else v) for k, v in outputs.items()}
+
+
+def train_one_epoch(model: torch.nn.Module, criterion: Callable, batches: Iterator, optimizer, scheduler,
+                    device: torch.device, *, first_step: int, num_steps: int, amp: str = "none",
+                    grad_clip: float = 0.0, scaler: torch.amp.GradScaler | None = None,
+                    on_step: Callable[[int, dict], None] | None = None) -> dict[str, float]:
+    """Run ``num_steps`` optimisation steps on ``batches``; return the mean of each loss term.
+
+    ``on_step(step, logs)`` is called after each step (``step`` = global step count after it,
+    ``logs`` = loss terms averaged over the ranks, plus ``lr`` and ``grad_norm``). A non-finite
+    loss raises :class:`NonFiniteLossError` before the optimiser touches the weights.
+    """
+    model.train()
+    sums: dict[str, float] = {}
+    for i in range(num_steps):
+        step = first_step + i
+        images, targets = next(batches)
+        images, targets = _to_device(images, targets, device)
+        with autocast(device, amp):
+            outputs = model(images)
+        losses = criterion(_float_outputs(outputs), targets)
+        loss = losses["loss"]
+        logs = dist_utils.all_reduce_mean(
+            {k: float(v.detach()) for k, v in losses.items() if torch.is_tensor(v) and v.numel() == 1}, device)
+        if not math.isfinite(logs["loss"]):
+            terms = ", ".join(f"{k}={v:.4g}" for k, v in logs.items())
+            raise NonFiniteLossError(f"non-finite loss at step {step + 1} ({terms})")
+        optimizer.zero_grad(set_to_none=True)
+        if scaler is not None:
+            scaler.scale(loss).backward()
+            scaler.unscale_(optimizer)
+        else:
+            loss.backward()
+        params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, grad_clip if grad_clip > 0 else float("inf"))
+        if scaler is not None:
+            scaler.step(optimizer)
+            scaler.update()
+        else:
+            optimizer.step()
+        logs["lr"] = optimizer.param_groups[0]["lr"]
+        logs["grad_norm"] = float(grad_norm)
+        scheduler.step()
+        for k, v in logs.items():
+            sums[k] = sums.get(k, 0.0) + v
+        if on_step is not None:
+            on_step(step + 1, logs)
+    return {k: v / max(num_steps, 1) for k, v in sums.items()}
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+@torch.no_grad()
+def predict_batch(model: torch.nn.Module, postprocess: Callable, images: torch.Tensor, amp: str = "none") -> list[dict]:
+    """Images (B, 3, 512, 512) in [0, 1] -> per image ``{"points", "scores", "graph"}``
+    (proposals in ROI pixels, their scores, the aggregated DiGraph)."""
+    model.eval()
+    with autocast(images.device, amp):
+        outputs = model(images)
+    return list(postprocess(_float_outputs(outputs)))
+
+
+def pool_metrics(per_sample: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float]]:
+    """Per-sample metric dicts ``{sample_id: {...}}`` -> ``{"all": mean, city: mean, ...}``.
+
+    The mean over ``all`` is over samples; each city's over its samples (the benchmark reports
+    both). Non-finite values (a metric undefined for a sample) are left out of the means.
+    """
+    from algt import metrics as metric_lib
+
+    pool = getattr(metric_lib, "pool_metrics", None)
+    groups: dict[str, list[Mapping[str, float]]] = {"all": list(per_sample.values())}
+    for sid, m in per_sample.items():
+        groups.setdefault(city_of(sid), []).append(m)
+    out = {}
+    for name, items in groups.items():
+        if pool is not None:
+            out[name] = {k: float(v) for k, v in pool(items).items()}
+            continue
+        keys = sorted({k for m in items for k in m})
+        out[name] = {}
+        for k in keys:
+            vals = [float(m[k]) for m in items if k in m and math.isfinite(float(m[k]))]
+            out[name][k] = float(np.mean(vals)) if vals else float("nan")
+    return out
+
+
+def evaluate(model: torch.nn.Module, postprocess: Callable, loader: Iterable, device: torch.device,
+             amp: str = "none", progress: bool = False) -> dict:
+    """Predict every sample of ``loader`` and score it against its GT graph.
+
+    Returns ``{"metrics": {"all": {...}, city: {...}}, "per_sample": {id: {...}},
+    "predictions": {id: {"points", "scores", "graph"}}}``.
+    """
+    from algt.metrics import evaluate_graph
+
+    per_sample, predictions = {}, {}
+    iterator = loader
+    if progress:
+        from rich.progress import track
+
+        iterator = track(loader, description="validate", transient=True)
+    for images, targets in iterator:
+        preds = predict_batch(model, postprocess, images.to(device), amp)
+        for target, pred in zip(targets, preds):
+            sid = target["sample_id"]
+            predictions[sid] = pred
+            per_sample[sid] = {k: float(v) for k, v in evaluate_graph(target["graph"], pred["graph"]).items()}
+    return {"metrics": pool_metrics(per_sample), "per_sample": per_sample, "predictions": predictions}
+
+
+# ----------------------------------------------------------------------------- a whole run
+
+class _ListDataset(torch.utils.data.Dataset):
+    def __init__(self, items):
+        self.items = items
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+
+def _train_batches(cfg: Mapping, start_step: int, rank: int, world: int) -> Iterator:
+    data, m = cfg["data"], cfg["model"]
+    rep, n = m["representation"], m["points"]
+    augment = data["augment"] if data["augment"]["enabled"] else None
+    g = torch.Generator().manual_seed(int(cfg["seed"]))  # keeps DataLoader seeding off the global RNG
+    workers = int(data["num_workers"])
+    if data["stream"]:
+        stream = SyntheticStreamDataset(int(cfg["seed"]), data["stream_split"], rep, n, augment, rank=rank,
+                                        batch_size=int(data["batch_size"]), start_step=start_step)
+        return iter(DataLoader(stream, batch_size=None, num_workers=workers, generator=g,
+                               persistent_workers=False))
+    if not data["train_dir"]:
+        raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")
+    dataset = SampleDirDataset(data["train_dir"], rep, n, augment)
+    sampler = StepBatchSampler(len(dataset), int(data["batch_size"]), int(cfg["seed"]), start_step, rank, world)
+    return iter(DataLoader(dataset, batch_sampler=sampler, collate_fn=collate_fn, num_workers=workers,
+                           generator=g))
+
+
+def build_val_loader(cfg: Mapping) -> DataLoader | None:
+    """Validation loader from ``data.val_dir`` or ``data.val_samples`` synthetic val samples (or None)."""
+    data, m = cfg["data"], cfg["model"]
+    rep, n = m["representation"], m["points"]
+    if data["val_dir"]:
+        dataset = SampleDirDataset(data["val_dir"], rep, n)
+    elif data["val_samples"]:
+        from algt.data.synthetic import generate_samples
+
+        samples = generate_samples(int(data["val_samples"]), seed=int(cfg["seed"]) + 1, split="val")
+        dataset = _ListDataset([sample_to_item(s, rep, n) for s in samples])
+    else:
+        return None
+    return DataLoader(dataset, batch_size=int(data["batch_size"]), shuffle=False, collate_fn=collate_fn,
+                      num_workers=int(data["num_workers"]))
+
+
+def _set_stage_trainable(model: torch.nn.Module, stage: Mapping) -> None:
+    if getattr(model, "has_regressor", False):
+        model.set_regressor_trainable(not stage["freeze_regressor"])
+
+
+class _RunLog:
+    """metrics.jsonl + TensorBoard events + rich progress bar (rank 0 only)."""
+
+    def __init__(self, out_dir: Path, total: int, start: int, enabled: bool, progress: bool):
+        self.enabled = enabled
+        self.writer = None
+        self.progress = None
+        if not enabled:
+            return
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.jsonl = open(out_dir / "metrics.jsonl", "a")
+        self.writer = SummaryWriter(str(out_dir / "tensorboard"), purge_step=start if start else None)
+        if progress:
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+
+            self.progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                     TextColumn("loss {task.fields[loss]}"), TimeElapsedColumn(), TextColumn("ETA"),
+                                     TimeRemainingColumn())
+            self.progress.start()
+            self.task = self.progress.add_task("train", total=total, completed=start, loss="-")
+
+    def record(self, kind: str, step: int, values: Mapping[str, float], **extra) -> None:
+        if not self.enabled:
+            return
+        self.jsonl.write(json.dumps({"kind": kind, "step": step, **extra, **values}) + "\n")
+        self.jsonl.flush()
+        for k, v in values.items():
+            if isinstance(v, (int, float)) and math.isfinite(v):
+                self.writer.add_scalar(f"{kind}/{k}", v, step)
+
+    def advance(self, stage: str, step: int, loss: float) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, completed=step, description=f"train [{stage}]", loss=f"{loss:.4f}")
+
+    def print(self, text: str) -> None:
+        if not self.enabled:
+            return
+        if self.progress is not None:
+            self.progress.console.print(text)
+        else:
+            print(text, flush=True)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+        if self.enabled:
+            self.writer.close()
+            self.jsonl.close()
+
+
+def _is_better(value: float, best: float | None, mode: str) -> bool:
+    if not math.isfinite(value):
+        return False
+    return best is None or (value > best if mode == "max" else value < best)
+
+
+def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | None = None,
+        stop_after: int | None = None, progress: bool = True) -> torch.nn.Module:
+    """Train as ``cfg`` says, writing checkpoints and logs to ``out_dir``; return the model.
+
+    ``resume``: a checkpoint of an earlier run of the same config to continue from.
+    ``stop_after``: stop right after this global step without writing anything (as if the
+    process were killed there; used to test ``resume``).
+    """
+    out_dir = Path(out_dir)
+    tcfg = cfg["train"]
+    if tcfg["threads"]:
+        torch.set_num_threads(int(tcfg["threads"]))
+    device = dist_utils.init_distributed(tcfg["device"])
+    rank, world = dist_utils.rank(), dist_utils.world_size()
+    main = rank == 0
+    if main:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        save_config(cfg, out_dir / "config.yaml")
+
+    seed = int(cfg["seed"])
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)  # the same initial weights on every rank
+    model = models.build_model(dict(cfg["model"])).to(device)
+    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
+    optimizer = build_optimizer(model, tcfg)
+    stages = list(cfg["stages"])
+    scheduler = build_scheduler(optimizer, stages, int(tcfg["warmup_steps"]), float(tcfg["min_lr_ratio"]))
+    scaler = torch.amp.GradScaler("cuda") if tcfg["amp"] == "fp16" else None
+    torch.manual_seed(seed + rank)  # dropout differs per rank
+    step, best = 0, {}
+    if resume is not None:
+        ckpt = load_checkpoint(resume, map_location=device)
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        step, best = int(ckpt["step"]), dict(ckpt.get("best") or {})
+        if world == 1:
+            set_rng_state(ckpt["rng"])
+        else:  # the checkpoint holds rank 0's states; the other ranks derive theirs from the step
+            torch.manual_seed(seed + rank + 1000003 * step)
+
+    total = total_steps(cfg)
+    val_loader = build_val_loader(cfg) if main else None
+    log = _RunLog(out_dir, total, step, enabled=main, progress=progress)
+    last_ckpt = {"path": str(resume) if resume else None, "step": step if resume else None}
+
+    def checkpoint(name: str, metrics: Mapping | None = None) -> None:
+        if main:
+            save_checkpoint(out_dir / name, model=model, optimizer=optimizer, scheduler=scheduler, step=step,
+                            config=cfg, metrics=metrics, best=best)
+            if name == LAST:
+                last_ckpt.update(path=str(out_dir / name), step=step)
+
+    def validate() -> None:
+        if main and val_loader is not None:
+            result = evaluate(model, postprocess, val_loader, device, tcfg["amp"])
+            pooled = result["metrics"]
+            log.record("val", step, pooled["all"])
+            for city, values in pooled.items():
+                if city != "all":
+                    log.record(f"val_{city}", step, values)
+            metric = tcfg["best_metric"]
+            if metric not in pooled["all"]:
+                raise ValueError(f"config: train.best_metric={metric!r} is not a validation metric "
+                                 f"(choose from {sorted(pooled['all'])})")
+            value = pooled["all"][metric]
+            log.print(f"step {step}: val " + " ".join(f"{k}={v:.3f}" for k, v in pooled["all"].items()))
+            if _is_better(value, best.get("value"), tcfg["best_mode"]):
+                best.update(metric=metric, value=float(value), step=step)
+                checkpoint(BEST, pooled["all"])
+        dist_utils.barrier()
+
+    try:
+        stage_index, _ = stage_at(stages, step)
+        for si in range(stage_index, len(stages)):
+            stage = stages[si]
+            stage_end = sum(s["steps"] for s in stages[: si + 1])
+            _set_stage_trainable(model, stage)
+            criterion = models.build_criterion({**cfg["loss"], **stage["losses"]})
+            train_model = model
+            if world > 1:
+                ids = [device.index] if device.type == "cuda" else None
+                train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids,
+                                                                        find_unused_parameters=True)
+            batches = _train_batches(cfg, step, rank, world)
+            while step < stage_end:
+                marks = [stage_end]
+                for every in (int(tcfg["val_every"]), int(tcfg["ckpt_every"])):
+                    if every > 0:
+                        marks.append((step // every + 1) * every)
+                if stop_after is not None:
+                    marks.append(max(stop_after, step + 1))
+                chunk = min(marks) - step
+
+                def on_step(s: int, logs: dict) -> None:
+                    log.advance(stage["name"], s, logs["loss"])
+                    if s % max(int(tcfg["log_every"]), 1) == 0 or s == stage_end:
+                        log.record("train", s, logs, stage=stage["name"])
+
+                try:
+                    train_one_epoch(train_model, criterion, batches, optimizer, scheduler, device, first_step=step,
+                                    num_steps=chunk, amp=tcfg["amp"], grad_clip=float(tcfg["grad_clip"]),
+                                    scaler=scaler, on_step=on_step)
+                except NonFiniteLossError as exc:
+                    where = (f"the last good checkpoint is {last_ckpt['path']} (step {last_ckpt['step']})"
+                             if last_ckpt["path"] else "no checkpoint was written yet in this run")
+                    raise NonFiniteLossError(f"{exc} in stage {stage['name']!r}: training stopped; {where}. "
+                                             "Lower train.lr, check the data, or use train.grad_clip.") from None
+                step += chunk
+                if stop_after is not None and step >= stop_after:
+                    return model
+                val_due = int(tcfg["val_every"]) > 0 and step % int(tcfg["val_every"]) == 0
+                if val_due or step == total:
+                    validate()
+                ckpt_due = int(tcfg["ckpt_every"]) > 0 and step % int(tcfg["ckpt_every"]) == 0
+                if ckpt_due or step == stage_end:
+                    checkpoint(LAST)
+        return model
+    finally:
+        log.close()

@@ -1,0 +1,2 @@
+# Ablation row: polyline of 20 points = the paper default (this file names the table row).
+base: default.yaml

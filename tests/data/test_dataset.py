@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+import torch
+
+from algt.data.dataset import SampleDirDataset, StepBatchSampler, augment_image, collate_fn, sample_to_item
+from algt.data.sample import FILE_KINDS
+from algt.graph.curves import to_pixels
+from algt.graph.paths import graph_paths_points
+from helpers_engine import make_sample, write_samples
+
+
+def test_item_shapes_and_targets(tmp_path):
+    write_samples(tmp_path, 2)
+    ds = SampleDirDataset(tmp_path, "polyline", 20)
+    image, target = ds[0]
+    assert image.shape == (3, 512, 512) and image.dtype == torch.float32
+    assert 0.0 <= image.min() and image.max() <= 1.0
+    paths = graph_paths_points(target["graph"])
+    assert target["points"].shape == (len(paths), 20, 2)
+    # endpoints of each encoded path are the GT path's endpoints, in normalised ROI coordinates
+    for p, enc in zip(paths, target["points"].numpy()):
+        np.testing.assert_allclose(to_pixels(enc[[0, -1]]), p[[0, -1]], atol=1e-3)
+    assert target["sdf_context"].shape == (512, 512) and float(target["sdf_context"].max()) == 1.0
+    assert target["sample_id"] == ds.ids[0]
+    images, targets = collate_fn([ds[0], ds[1]])
+    assert images.shape == (2, 3, 512, 512) and len(targets) == 2
+
+
+def test_bezier_targets():
+    _, target = sample_to_item(make_sample("a_0", 1), "bezier", 10)
+    assert target["points"].shape[1:] == (11, 2)
+
+
+def test_augmentation_is_photometric_and_seeded():
+    sample = make_sample("a_0", 1)
+    cfg = {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.05, "blur_prob": 1.0,
+           "blur_sigma": 1.5, "noise_std": 0.05, "enabled": True}
+    plain, t0 = sample_to_item(sample, "polyline", 20)
+    a, t1 = sample_to_item(sample, "polyline", 20, cfg, np.random.default_rng(3))
+    b, _ = sample_to_item(sample, "polyline", 20, cfg, np.random.default_rng(3))
+    assert torch.equal(a, b) and not torch.equal(a, plain)
+    assert torch.equal(t0["points"], t1["points"])  # the geometry is untouched
+    assert 0.0 <= a.min() and a.max() <= 1.0
+    assert augment_image(plain.clone(), cfg, np.random.default_rng(4)).shape == plain.shape
+
+
+def test_step_sampler_depends_on_step_only_and_splits_ranks():
+    s = StepBatchSampler(10, 3, seed=5)
+    it = iter(s)
+    first = [next(it) for _ in range(7)]
+    resumed = iter(StepBatchSampler(10, 3, seed=5, start_step=4))
+    assert [next(resumed) for _ in range(3)] == first[4:]
+    # ranks of one step draw different elements; one epoch over both ranks covers every sample
+    r0 = StepBatchSampler(10, 5, seed=5, rank=0, world_size=2).batch(0)
+    r1 = StepBatchSampler(10, 5, seed=5, rank=1, world_size=2).batch(0)
+    assert sorted(i for i, _ in r0 + r1) == list(range(10))
+
+
+def test_missing_and_bad_files_are_named(tmp_path):
+    ids = write_samples(tmp_path, 1)
+    ds = SampleDirDataset(tmp_path)
+    (tmp_path / f"{ids[0]}-{FILE_KINDS['sdf_ego_context']}").unlink()
+    with pytest.raises(FileNotFoundError, match="sdf-ego-context.png: missing"):
+        ds[0]
+    with pytest.raises(FileNotFoundError, match="no complete samples"):
+        (tmp_path / "empty").mkdir()
+        SampleDirDataset(tmp_path / "empty")

@@ -1,0 +1,174 @@
+import json
+import math
+import os
+import socket
+from pathlib import Path
+
+import pytest
+import torch
+
+from algt.checkpoint import load_checkpoint
+from algt.cli import main
+from algt.config import load_config
+from algt.engine import NonFiniteLossError, build_scheduler, evaluate, fit, stage_at
+from helpers_engine import TINY_MODEL, write_samples
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((REPO / "configs").rglob("*.yaml"))
+
+
+@pytest.fixture(scope="module")
+def sample_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("samples")
+    write_samples(root, 4)
+    return root
+
+
+def tiny_cfg(sample_dir, *extra):
+    torch.set_num_threads(1)
+    return load_config(None, TINY_MODEL + [
+        f"data.train_dir={sample_dir}", "data.batch_size=2", "data.augment.enabled=false",
+        "train.warmup_steps=2", "train.log_every=1", "train.val_every=0", "train.ckpt_every=0",
+        "train.lr=1e-3", "train.backbone_lr=1e-3", *extra])
+
+
+def _small(path):
+    """Overrides that keep a config's architecture but make one step cheap on a CPU."""
+    cfg = load_config(path)
+    size = 64 if "vit" not in cfg["model"]["backbone"] else 32
+    return [f"model.input_size={size}", "model.pretrained=false", "data.batch_size=1"]
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(REPO / "configs")))
+def test_every_config_builds_and_steps(path, sample_dir):
+    from algt import models
+
+    torch.set_num_threads(1)
+    cfg = load_config(path, _small(path))
+    torch.manual_seed(0)
+    model = models.build_model(dict(cfg["model"]))
+    criterion = models.build_criterion(dict(cfg["loss"]))
+    from algt.data.dataset import SampleDirDataset, collate_fn
+
+    ds = SampleDirDataset(sample_dir, cfg["model"]["representation"], cfg["model"]["points"])
+    images, targets = collate_fn([ds[0]])
+    model.train()
+    outputs = model(images)
+    assert outputs["pred_points"].shape[1:] == (cfg["model"]["num_queries"], targets[0]["points"].shape[1], 2)
+    loss = criterion(outputs, targets)["loss"]
+    loss.backward()
+    assert math.isfinite(float(loss))
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
+
+
+def test_scheduler_warms_up_and_decays_per_stage():
+    p = torch.nn.Parameter(torch.zeros(1))
+    opt = torch.optim.AdamW([p], lr=1.0)
+    stages = [{"steps": 10, "lr_scale": 1.0}, {"steps": 10, "lr_scale": 0.5}]
+    sched = build_scheduler(opt, stages, warmup_steps=2, min_lr_ratio=0.0)
+    lrs = []
+    for _ in range(20):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert lrs[0] == 0.5 and lrs[1] == 1.0 and lrs[9] < 0.1
+    assert lrs[10] == 0.25 and lrs[11] == 0.5 and stage_at(stages, 12) == (1, 2)
+
+
+def test_overfits_a_few_samples_to_high_apls(sample_dir, tmp_path):
+    cfg = tiny_cfg(sample_dir, "model.input_size=64", "train.lr=2e-3", "train.backbone_lr=1e-3",
+                   "train.grad_clip=1.0", "data.batch_size=4",
+                   "stages=[{name: paths, steps: 250}]")
+    model = fit(cfg, tmp_path / "run", progress=False)
+    from algt import models
+    from algt.data.dataset import SampleDirDataset, collate_fn
+
+    loader = torch.utils.data.DataLoader(SampleDirDataset(sample_dir, "polyline", 8), batch_size=4,
+                                         collate_fn=collate_fn)
+    result = evaluate(model, models.build_postprocess({**cfg["postprocess"], "representation": "polyline"}), loader, torch.device("cpu"))
+    apls = [m["apls"] for m in result["per_sample"].values()]
+    assert min(apls) > 0.9, result["per_sample"]
+    lines = [json.loads(s) for s in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert lines[0]["loss"] > lines[-1]["loss"]
+    assert list((tmp_path / "run" / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_resume_matches_an_uninterrupted_run(sample_dir, tmp_path):
+    extra = ["data.augment.enabled=true", "model.dropout=0.1", "train.ckpt_every=3",
+             "stages=[{name: regressor, steps: 4, losses: {alpha: 0.0, beta: 0.0}}, "
+             "{name: paths, steps: 3, freeze_regressor: true, losses: {mask_weight: 0.0}}]",
+             "model.backbone=pspnet-r18"]
+    cfg = tiny_cfg(sample_dir, *extra)
+    full = fit(cfg, tmp_path / "full", progress=False)
+    fit(cfg, tmp_path / "killed", stop_after=5, progress=False)  # "killed" after step 5, last ckpt at 3
+    ckpt = load_checkpoint(tmp_path / "killed" / "checkpoint-last.pt")
+    assert ckpt["step"] == 3
+    resumed = fit(cfg, tmp_path / "killed", resume=tmp_path / "killed" / "checkpoint-last.pt", progress=False)
+    for (name, a), b in zip(full.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), name
+    final = load_checkpoint(tmp_path / "killed" / "checkpoint-last.pt")
+    assert final["step"] == 7 and final["config"] == cfg
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_dir, tmp_path, monkeypatch):
+    from algt import models
+
+    real = models.build_criterion
+
+    def poisoned(cfg_loss):
+        criterion, calls = real(cfg_loss), {"n": 0}
+
+        def run(outputs, targets):
+            calls["n"] += 1
+            losses = criterion(outputs, targets)
+            if calls["n"] > 3:
+                losses["loss"] = losses["loss"] * float("nan")
+            return losses
+        return run
+
+    monkeypatch.setattr(models, "build_criterion", poisoned)
+    cfg = tiny_cfg(sample_dir, "train.ckpt_every=2", "stages=[{name: paths, steps: 8}]")
+    with pytest.raises(NonFiniteLossError, match=r"non-finite loss at step 4.*checkpoint-last\.pt \(step 2\)"):
+        fit(cfg, tmp_path / "run", progress=False)
+    ckpt = load_checkpoint(tmp_path / "run" / "checkpoint-last.pt")
+    assert ckpt["step"] == 2
+    assert all(torch.isfinite(v).all() for v in ckpt["model"].values() if v.is_floating_point())
+
+
+def test_train_cli_rejects_unknown_key(tmp_path, capsys):
+    assert main(["train", "--out", str(tmp_path), "model.hidden_dimm=3"]) == 2
+    assert "unknown config key 'model.hidden_dimm'" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ddp_worker(rank: int, world: int, port: int, cfg: dict, out: str) -> None:
+    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1",
+                      MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    from algt import distributed
+
+    model = fit(cfg, out, progress=False)
+    torch.save(model.state_dict(), Path(out) / f"rank{rank}.pt")
+    distributed.cleanup()
+
+
+def test_ddp_two_cpu_processes_end_identical(sample_dir, tmp_path):
+    import torch.multiprocessing as mp
+
+    cfg = tiny_cfg(sample_dir, "model.dropout=0.1", "stages=[{name: paths, steps: 3}]")
+    out = tmp_path / "ddp"
+    out.mkdir()
+    mp.start_processes(_ddp_worker, args=(2, _free_port(), cfg, str(out)), nprocs=2, start_method="spawn")
+    a, b = (torch.load(out / f"rank{r}.pt", weights_only=True) for r in (0, 1))
+    init = __import__("algt.models", fromlist=["build_model"]).build_model(dict(cfg["model"])).state_dict()
+    changed = False
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+        changed |= not torch.equal(a[name], init[name])
+    assert changed
+    assert load_checkpoint(out / "checkpoint-last.pt")["step"] == 3
