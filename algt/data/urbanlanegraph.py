@@ -83,8 +83,8 @@ NO_SPLIT_SHARE = 0.12  # at most this share of samples without a split node (rea
 MIN_NODES = 10
 
 _CITY_ROLES = {"rgb": "{city}.png", "centerlines": "{city}_centerlines.png", "drivable": "{city}_drivable.png"}
-_DECODE_BLOCK = 1 << 20  # compressed bytes handed to the PNG decoder per call
-_RELEASE_EVERY = 16  # decoder calls between releases of written cache pages
+_DECODE_BLOCK = 1 << 16  # compressed bytes per decoder call: at most ~64 MB of pixels (zlib <= 1032:1)
+_RELEASE_EVERY = 4  # decoder calls between releases of written cache pages (bounds the RSS)
 
 
 # ----------------------------------------------------------------------------- city rasters
@@ -140,39 +140,58 @@ def png_to_npy(png_path: str | os.PathLike, npy_path: str | os.PathLike,
             header = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
             offset = header.offset
             del header
-            with open(tmp, "r+b") as fh, mmap.mmap(fh.fileno(), 0) as buf:
-                target = Image.core.map_buffer(buf, (width, height), "raw", offset,
-                                               (im.mode, width * channels, 1))
-                im.im = target  # ImageFile.load decodes into an existing image of the right mode
-                total = max(png_path.stat().st_size, 1)
-                read_block, done, calls = im.load_read, 0, 0
-
-                def load_read(n: int) -> bytes:
-                    nonlocal done, calls
-                    calls += 1
-                    if calls % _RELEASE_EVERY == 0:
-                        buf.madvise(mmap.MADV_DONTNEED)  # shared file pages: data stays in the file
-                    data = read_block(n)
-                    done += len(data)
-                    if on_progress is not None:
-                        on_progress(min(done, total), total)
-                    return data
-
-                im.load_read = load_read
-                im.decodermaxblock = _DECODE_BLOCK
-                try:
-                    im.load()
-                except Exception as exc:
-                    raise ValueError(f"{png_path}: corrupt or truncated PNG ({type(exc).__name__}: {exc})") from exc
-                finally:
-                    del target
-                    im.im = None
-                buf.flush()
+            error = _decode_into(im, tmp, offset, channels, on_progress)
+            if error is not None:
+                raise ValueError(f"{png_path}: corrupt or truncated PNG ({error})")
             os.replace(tmp, npy_path)
         finally:
             if tmp.exists():
                 tmp.unlink()
     return npy_path
+
+
+def _decode_into(im, npy_path: Path, offset: int, channels: int,
+                 on_progress: Callable[[int, int], None] | None) -> str | None:
+    """Decode the opened PNG ``im`` into the ``.npy`` file at ``offset``; the error text or None."""
+    from PIL import Image
+
+    width, height = im.size
+    total = max(os.path.getsize(im.filename), 1)
+    error = None
+    with open(npy_path, "r+b") as fh:
+        buf = mmap.mmap(fh.fileno(), 0)
+        core_mode = "L" if im.mode == "1" else im.mode  # Pillow keeps "1" pixels as 0/255 bytes
+        target = Image.core.map_buffer(buf, (width, height), "raw", offset, (core_mode, width * channels, 1))
+        im.im = target  # ImageFile.load decodes into an existing image of the right mode and size
+        read_block, done, calls = im.load_read, 0, 0
+
+        def load_read(n: int) -> bytes:
+            nonlocal done, calls
+            calls += 1
+            if calls % _RELEASE_EVERY == 0:
+                buf.madvise(mmap.MADV_DONTNEED)  # shared file pages: the data stays in the file
+            data = read_block(n)
+            done += len(data)
+            if on_progress is not None:
+                on_progress(min(done, total), total)
+            return data
+
+        im.load_read = load_read
+        im.decodermaxblock = _DECODE_BLOCK
+        try:
+            im.load()
+        except Exception as exc:  # Pillow raises OSError, SyntaxError, zlib.error, ...
+            error = f"{type(exc).__name__}: {exc}"
+        finally:
+            im.im = None
+            del target, load_read
+        if error is None:
+            buf.flush()
+        try:
+            buf.close()
+        except BufferError:  # a failed decoder may still reference it; unmapped when collected
+            pass
+    return error
 
 
 def cached_raster(png_path: str | os.PathLike, cache_dir: str | os.PathLike,
@@ -299,7 +318,8 @@ class TilePlan:
     attempts: list[tuple[int, int, Hashable]] = field(default_factory=list)
     walks: int = 0
     looped_walks: int = 0
-    skip_reason: str | None = None
+    skip_reason: str | None = None  # why the tile is not used (a category, counted in the summary)
+    skip_detail: str = ""
 
 
 def load_tile(path: Path) -> nx.DiGraph:
@@ -319,14 +339,14 @@ def plan_tile(path: str | os.PathLike, seed: int) -> TilePlan:
     try:
         graph = load_tile(path)
     except (GraphFileError, ValueError) as exc:
-        plan.skip_reason = f"unreadable tile graph: {exc}"
+        plan.skip_reason, plan.skip_detail = "unreadable tile graph", str(exc)
         return plan
     if graph.number_of_nodes() == 0:
         plan.skip_reason = "tile graph has no nodes"
         return plan
     starts = [n for n in graph.nodes if graph.in_degree(n) == 0]
     if not starts:
-        plan.skip_reason = "tile graph has no start node (every node has a predecessor: only cycles)"
+        plan.skip_reason = "tile graph has no start node (in-degree 0), only cycles"
         return plan
     for walk_no, start in enumerate(starts):
         walk, looped = random_walk(graph, start, _rng(seed, plan.tile_id, 0, walk_no))
@@ -476,8 +496,8 @@ def prepare_city(root: str | os.PathLike, out_dir: str | os.PathLike, city: str,
         stats = PrepareStats()
         for plan in plans:
             if plan.skip_reason is not None:
-                stats.skipped_tiles[plan.skip_reason.split(": ")[0]] += 1
-                console.print(f"[yellow]skipped tile {plan.path}: {plan.skip_reason}")
+                stats.skipped_tiles[plan.skip_reason] += 1
+                console.print(f"[yellow]skipped tile {plan.path}: {plan.skip_detail or plan.skip_reason}")
         todo = [p for p in plans if p.skip_reason is None]
         task = progress.add_task(f"{city}/{split} samples", total=sum(len(p.attempts) for p in todo))
         per_tile: dict[str, PrepareStats] = {}
