@@ -9,8 +9,8 @@
 
 from ._arrays import GraphArrays, graph_arrays
 from .core import METRIC_NAMES, degenerate_reason, evaluate_arrays, evaluate_graph
-#from .pooling import nan_counts, pool_cities, pool_samples
-#from .evaluate import SubmissionResult, evaluate_submission
+from .pooling import nan_counts, pool_cities, pool_samples
+from .evaluate import SubmissionResult, evaluate_submission
 
 __all__ = [
     "METRIC_NAMES",

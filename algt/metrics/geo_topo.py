@@ -272,34 +272,24 @@ def _tie_sensitive(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.nda
     return False
 
 
-def _rtree_candidates(indexed: list, queries: list) -> list[tuple[int, int, float]]:
-    """The reference's candidate pairs, in its order (query order, then R-tree order)."""
-    import rtree  # the R-tree's result order breaks ties in the reference
+def _rtree_rank(points: np.ndarray) -> np.ndarray:
+    """Rank of each point in the result order of the reference's R-tree over ``points``.
+
+    The reference inserts point k as the box (x-1, y-1, x+1, y+1), in order, into a default
+    ``rtree.index.Index``. A range query walks that tree depth first in a fixed child order, so
+    the results of every query come in one global order: the order of a query covering all.
+    """
+    import rtree  # its result order breaks ties in the reference
 
     idx = rtree.index.Index()
-    for k, (x, y) in enumerate(indexed):
+    for k, (x, y) in enumerate(points.tolist()):
         idx.insert(k, (x - 1, y - 1, x + 1, y + 1))
-    pairs = []
-    m = MATCH_RADIUS
-    for k, (x, y) in enumerate(queries):
-        for n in idx.intersection((x - m, y - m, x + m, y + m)):
-            x2, y2 = indexed[n]
-            d = (x2 - x) ** 2 + (y2 - y) ** 2
-            if d < m * m:
-                pairs.append((k, n, d))
-    pairs.sort(key=lambda p: p[2])
-    return pairs
-
-
-def _greedy_list(pairs) -> list[tuple[int, int]]:
-    taken_a, taken_b, out = set(), set(), []
-    for x, y, _ in pairs:
-        if x in taken_a or y in taken_b:
-            continue
-        taken_a.add(x)
-        taken_b.add(y)
-        out.append((x, y))
-    return out
+    lo = points.min(axis=0) - 2
+    hi = points.max(axis=0) + 2
+    rank = np.empty(len(points), dtype=np.int64)
+    rank[np.fromiter(idx.intersection((lo[0], lo[1], hi[0], hi[1])), dtype=np.int64)] = \
+        np.arange(len(points))
+    return rank
 
 
 def _candidate_pairs(pred_xy: np.ndarray, gt_xy: np.ndarray):
@@ -331,9 +321,10 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     i_o, j_o, r_o = i[order], j[order], r[order]
     accepted = greedy_match(i_o, j_o, n_pred, n_gt)
     if _tie_sensitive(i_o, j_o, r_o, accepted, n_pred, n_gt, check_b=False):
-        exact = _greedy_list(_rtree_candidates(pg_gt.xy.tolist(), pg_pred.xy.tolist()))
-        src_pred = np.array([p for p, _ in exact], dtype=np.int64)
-        src_gt = np.array([g for _, g in exact], dtype=np.int64)
+        order = np.lexsort((_rtree_rank(pg_gt.xy)[j], i, r))
+        i_o, j_o = i[order], j[order]
+        accepted = greedy_match(i_o, j_o, n_pred, n_gt)
+        src_pred, src_gt = i_o[accepted], j_o[accepted]
     else:
         src_pred, src_gt = i_o[accepted], j_o[accepted]
     matched = len(src_pred)
@@ -367,8 +358,14 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
         if result is None:
             order_pred = pg_pred.visit_order(int(src_pred[row]))
             order_gt = pg_gt.visit_order(int(src_gt[row]))
-            pairs = _rtree_candidates(pg_pred.xy[order_pred].tolist(), pg_gt.xy[order_gt].tolist())
-            count = len(_greedy_list(pairs))
+            rank_pred = np.zeros(n_pred, dtype=np.int64)
+            rank_pred[order_pred] = _rtree_rank(pg_pred.xy[order_pred])
+            pos_gt = np.zeros(n_gt, dtype=np.int64)
+            pos_gt[order_gt] = np.arange(len(order_gt))
+            sel = set_pred[i] & set_gt[j]
+            a, b, d = j[sel], i[sel], r[sel]
+            order = np.lexsort((rank_pred[b], pos_gt[a], d))
+            count = len(greedy_match(a[order], b[order], n_gt, n_pred))
             result = (count / n_set_pred, count / n_set_gt)
         ps.append(result[0])
         rs.append(result[1])

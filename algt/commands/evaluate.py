@@ -1,0 +1,79 @@
+"""``algt evaluate``: score a submission with the benchmark's successor-LGP metrics."""
+
+from __future__ import annotations
+
+HELP = "score a submission pickle against annotations (UrbanLaneGraph successor-LGP metrics)"
+DESCRIPTION = """\
+Score PRED.pickle against GT.pickle (both R[city][split][sample_id] -> DiGraph, read through
+the safe loader) with the official UrbanLaneGraph metrics, reproduced exactly: TOPO and GEO
+precision/recall, APLS, SDA@20, SDA@50 and graph IoU. Pooling as the benchmark: NaN-ignoring
+mean per city, then the unweighted mean over cities; a missing prediction scores 0.
+
+examples:
+  algt evaluate ../shared/urbanlanegraph/example_submission_succ_lgp_eval.pickle \\
+                ../shared/urbanlanegraph/annotations_successor_lgp_eval.pickle
+  algt evaluate pred.pickle gt.pickle --split eval --json scores.json --workers 2
+"""
+
+_LABELS = {
+    "topo_precision": "TOPO Precision", "topo_recall": "TOPO Recall",
+    "geo_precision": "GEO Precision", "geo_recall": "GEO Recall", "apls": "APLS",
+    "sda@20": "SDA@20", "sda@50": "SDA@50", "iou": "Graph IoU",
+}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("pred", metavar="PRED.pickle", help="submission pickle")
+    parser.add_argument("gt", metavar="GT.pickle", help="annotation pickle")
+    parser.add_argument("--split", default="eval", help="split to score (default: eval)")
+    parser.add_argument("--json", metavar="OUT.json", help="write per-sample/per-city/overall JSON")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (default: 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    import json
+    import math
+
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from algt.graph.io import atomic_write_bytes, load_benchmark_pickle
+    from algt.metrics import METRIC_NAMES, evaluate_submission
+
+    if args.workers < 1:
+        raise ValueError("--workers must be >= 1")
+    pred = load_benchmark_pickle(args.pred)
+    gt = load_benchmark_pickle(args.gt)
+    total = sum(len(s.get(args.split, {})) for s in gt.values())
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True, disable=args.no_progress) as bar:
+        task = bar.add_task("evaluating", total=total)
+        result = evaluate_submission(gt, pred, split=args.split, workers=args.workers,
+                                     progress=lambda n: bar.advance(task, n))
+
+    def fmt(v):
+        return "nan" if math.isnan(v) else f"{v:.6f}"
+
+    table = Table(title=f"UrbanLaneGraph successor-LGP, split {args.split!r}")
+    table.add_column("metric")
+    for city in result.per_city:
+        table.add_column(city, justify="right")
+    table.add_column("overall", justify="right", style="bold")
+    for m in METRIC_NAMES:
+        table.add_row(_LABELS[m], *(fmt(result.per_city[c][m]) for c in result.per_city),
+                      fmt(result.overall[m]))
+    Console().print(table)
+    n_missing = sum(len(v) for v in result.missing.values())
+    n_fail = sum(len(v) for v in result.failures.values())
+    if n_missing or n_fail:
+        console.print(f"{n_missing} sample(s) without prediction (scored 0), {n_fail} failure(s)")
+        for city, items in result.failures.items():
+            for sample_id, reason in items.items():
+                console.print(f"  {city}/{sample_id}: {reason}")
+    if args.json:
+        text = json.dumps(result.to_json(), indent=1, allow_nan=False)
+        atomic_write_bytes(args.json, text.encode())
+        console.print(f"wrote {args.json}")
+    return 0
