@@ -237,9 +237,6 @@ class DiskRaster:
         self.channels = 1 if len(shape) == 2 else shape[2]
         self._fd: int | None = None
 
-    def __getstate__(self):  # picklable for worker processes: reopen there
-        return {k: v for k, v in self.__dict__.items() if k != "_fd"} | {"_fd": None}
-
     def __del__(self):
         if getattr(self, "_fd", None) is not None:
             os.close(self._fd)
@@ -388,6 +385,16 @@ def _graph_file(out_dir: str | os.PathLike, sid: str) -> Path:
     return Path(out_dir) / f"{sid}-{FILE_KINDS['graph']}"
 
 
+def _existing_graph(out_dir: str | os.PathLike, sid: str) -> nx.DiGraph | None:
+    """The graph of a complete sample already in ``out_dir``; None if absent or unreadable (redone)."""
+    if not sample_exists(out_dir, sid):
+        return None
+    try:
+        return load_graph_pickle(_graph_file(out_dir, sid))
+    except GraphFileError:
+        return None
+
+
 def sample_id(tile_id: str, walk_no: int, step: int) -> str:
     return f"{tile_id}_{walk_no:03d}_{step:03d}"
 
@@ -407,8 +414,9 @@ def prepare_tile(plan: TilePlan, rasters: dict[str, DiskRaster], out_dir: str | 
     for walk_no, step, node in plan.attempts:
         stats.attempts += 1
         sid = sample_id(plan.tile_id, walk_no, step)
-        if sample_exists(out_dir, sid):
-            quota.accept(load_graph_pickle(_graph_file(out_dir, sid)))
+        existing = _existing_graph(out_dir, sid)
+        if existing is not None:
+            quota.accept(existing)
             stats.existing += 1
             stats.sample_ids.append(sid)
         else:
