@@ -131,24 +131,23 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     mid = smooth_noise(rng, shape, 24)
     fine = smooth_noise(rng, shape, 4)
     grass, soil = np.array(style.grass, np.float32), np.array(style.soil, np.float32)
-    img = grass * (1 - ground_mix[..., None] ** 2) + soil * (ground_mix[..., None] ** 2)
-    img *= (1 + 0.12 * mid + 0.10 * fine)[..., None]
-    palette = {
-        SIDEWALK: (np.array(style.concrete, np.float32), 0.04, 0.04),
-        VERGE: (grass * 1.05, 0.12, 0.10),
-        ROAD: (np.array(style.asphalt, np.float32), 0.06, 0.05),
-        PARKING: (np.array(style.asphalt, np.float32) * 1.06, 0.05, 0.05),
-        ISLAND: (np.array(style.concrete, np.float32) * 0.95, 0.04, 0.04),
-    }
+    colours = np.zeros((6, 3), np.float32)
+    amp_mid = np.array([0.12, 0.04, 0.12, 0.06, 0.05, 0.04], np.float32)
+    amp_fine = np.array([0.10, 0.04, 0.10, 0.05, 0.05, 0.04], np.float32)
+    colours[SIDEWALK] = style.concrete
+    colours[VERGE] = grass * 1.05
+    colours[ROAD] = style.asphalt
+    colours[PARKING] = np.array(style.asphalt, np.float32) * 1.06
+    colours[ISLAND] = np.array(style.concrete, np.float32) * 0.95
+    img = colours[label]
+    ground = label == GROUND
+    gm = (ground_mix ** 2)[ground][:, None]
+    img[ground] = grass * (1 - gm) + soil * gm
+    shade = 1 + amp_mid[label] * mid + amp_fine[label] * fine
+    paved = (label == ROAD) | (label == PARKING)
     patch = smooth_noise(rng, shape, 64)
-    for value, (colour, amp_mid, amp_fine) in palette.items():
-        m = label == value
-        if not m.any():
-            continue
-        shade = 1 + amp_mid * mid[m] + amp_fine * fine[m]
-        if value in (ROAD, PARKING):
-            shade += 0.10 * np.where(patch[m] > 0.45, 1.0, 0.0) - 0.08 * np.where(patch[m] < -0.55, 1.0, 0.0)
-        img[m] = colour * shade[:, None]
+    shade += paved * (0.10 * (patch > 0.45) - 0.08 * (patch < -0.55)).astype(np.float32)
+    img *= shade[..., None]
 
     # ---- markings
     white = np.zeros(shape, np.uint8)
@@ -158,9 +157,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
         _paint_parking(lot, white)
     wear = np.clip(1 - style.marking_wear * (0.5 + 0.5 * smooth_noise(rng, shape, 6)), 0.1, 1.0)
     for mask, colour in ((white, style.white), (yellow, style.yellow)):
-        a = (mask.astype(np.float32) / 255.0) * wear
-        m = a > 0
-        img[m] = img[m] * (1 - a[m, None]) + np.array(colour, np.float32) * a[m, None]
+        a = (mask.astype(np.float32) * np.float32(1 / 255.0)) * wear
+        img += a[..., None] * (np.array(colour, np.float32) - img)
 
     # ---- cars, buildings, shadows
     shadow = np.zeros(shape, np.uint8)
@@ -179,8 +177,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     _apply_shadow(img, tree_shadow, style.shadow)
     m = canopy > 0
     if m.any():
-        body = cv2.GaussianBlur(canopy, (0, 0), 4).astype(np.float32) / 255.0
-        tone = (canopy[m].astype(np.float32) / 255.0) * (0.55 + 0.45 * body[m]) * (1 + 0.35 * fine[m] + 0.2 * mid[m])
+        body = cv2.GaussianBlur(canopy, (0, 0), 4)[m].astype(np.float32) / 255.0
+        tone = (canopy[m].astype(np.float32) / 255.0) * (0.55 + 0.45 * body) * (1 + 0.35 * fine[m] + 0.2 * mid[m])
         img[m] = np.array(style.tree, np.float32) * (0.6 + 0.8 * tone[:, None])
 
     # ---- camera: tint, haze, blur, noise
@@ -194,10 +192,9 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
 
 
 def _apply_shadow(img: np.ndarray, mask: np.ndarray, strength: float) -> None:
-    m = mask > 0
-    if m.any():
-        soft = cv2.GaussianBlur(mask, (0, 0), 1.5).astype(np.float32) / 255.0
-        img *= (1 - strength * soft)[..., None]
+    if mask.any():
+        soft = cv2.GaussianBlur(mask, (0, 0), 1.5).astype(np.float32) * np.float32(strength / 255.0)
+        img *= (1 - soft)[..., None]
 
 
 def _fill_junctions(world: World, label: np.ndarray) -> None:

@@ -150,8 +150,8 @@ def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarra
     index, junctions = {}, []
     for i in range(nx_):
         for j in range(ny_):
-            u = -half + i * sx + rng.normal(0, 25)
-            v = -half + j * sy + rng.normal(0, 25)
+            u = -half + i * sx + rng.normal(0, 12)
+            v = -half + j * sy + rng.normal(0, 12)
             junctions.append([size / 2 + c * u - s * v, size / 2 + s * u + c * v])
             index[i, j] = len(junctions) - 1
     junctions = np.asarray(junctions)

@@ -1,0 +1,82 @@
+"""``algt synth``: write the synthetic successor-LGP dataset (the embedded default)."""
+
+from __future__ import annotations
+
+HELP = "write synthetic aerial successor-LGP samples (train or eval split) to a directory"
+DESCRIPTION = """\
+Builds road-network worlds (0.15 m/px), renders them as aerial images in one of the style presets
+(austin, detroit, miami, paloalto, pittsburgh, washington) and cuts successor-LGP samples from
+them exactly as the UrbanLaneGraph preparation does: six files per sample
+(<id>-rgb.png, -rgb-context.png, -centerlines-sdf-context.png, -centerlines-sdf-ego-context.png,
+-drivable.png, -graph.gpickle). The eval split also writes annotations.pickle
+(R[city]["eval"][id] -> DiGraph, one city per style preset) for 'algt evaluate'. The same seed
+gives byte-identical files; samples already complete are skipped.
+
+examples:
+  algt synth data/synth-train --samples 2000 --seed 0 --workers 2
+  algt synth data/synth-eval --samples 300 --seed 1 --split eval --preview
+  algt synth data/synth-eval --stats                # realism of the written graphs vs the real ones
+  algt synth --stats --samples 600 --seed 3         # realism of freshly generated graphs
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("out_dir", nargs="?", help="output directory (optional with --stats)")
+    parser.add_argument("--samples", type=int, default=1000, help="number of samples (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--split", choices=("train", "eval"), default="train")
+    parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    parser.add_argument("--preview", action="store_true",
+                        help="also write OUT_DIR/preview.png: a contact sheet of 16 ROIs with their graphs")
+    parser.add_argument("--stats", action="store_true",
+                        help="print graph statistics vs the real annotations (median/IQR, KS)")
+    parser.add_argument("--real", default=None,
+                        help="real annotations pickle for --stats (default ../shared/urbanlanegraph/...)")
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from algt.data.sample import list_samples, read_sample
+    from algt.data.synthetic import generate_samples, write_split
+
+    console = Console()
+    if args.out_dir is None and not args.stats:
+        raise ValueError("give an output directory (or --stats to only print statistics)")
+    if args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    out_dir = Path(args.out_dir) if args.out_dir else None
+    if out_dir is not None and not (args.stats and out_dir.is_dir() and list_samples(out_dir)):
+        write_split(out_dir, args.samples, args.seed, split=args.split, workers=args.workers)
+        console.print(f"wrote {args.samples} {args.split} samples (seed {args.seed}) to {out_dir}")
+    if args.preview:
+        import cv2
+
+        from algt.data.synthetic.preview import contact_sheet
+
+        ids = list_samples(out_dir)[:16]
+        sheet = contact_sheet([read_sample(out_dir, i, with_targets=False) for i in ids])
+        path = out_dir / "preview.png"
+        cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+        console.print(f"contact sheet: {path}")
+    if args.stats:
+        from rich.progress import track
+
+        from algt.data.synthetic.stats import format_report, graph_statistics, load_real_graphs
+
+        real = graph_statistics(load_real_graphs(args.real))
+        if out_dir is not None:
+            from algt.graph.io import load_graph_pickle
+
+            graphs = [load_graph_pickle(out_dir / f"{i}-graph.gpickle")
+                      for i in list_samples(out_dir)]
+            source = str(out_dir)
+        else:
+            graphs = [s.graph for _, s in track(generate_samples(args.samples, args.seed, args.split),
+                                                total=args.samples, description="generating", console=console)]
+            source = f"{args.samples} generated (seed {args.seed}, {args.split})"
+        console.print(f"realism: real eval annotations vs synthetic {source}")
+        print(format_report(real, graph_statistics(graphs)))
+    return 0
