@@ -64,7 +64,9 @@ def run(args) -> int:
     for m in METRIC_NAMES:
         table.add_row(_LABELS[m], *(fmt(result.per_city[c][m]) for c in result.per_city),
                       fmt(result.overall[m]))
-    Console().print(table)
+    out = Console()
+    out.width = max(out.width, 132)  # 9 columns of 6-decimal numbers stay readable
+    out.print(table)
     n_missing = sum(len(v) for v in result.missing.values())
     n_fail = sum(len(v) for v in result.failures.values())
     if n_missing or n_fail:
