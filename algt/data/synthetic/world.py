@@ -213,7 +213,7 @@ def _setbacks(junctions: np.ndarray, roads: list[Road]) -> None:
                 trims.append(0.0)
                 continue
             widest = max(o.half_width for o in others)
-            trims.append(widest + (14.0 if len(others) > 2 else 8.0) + (22.0 if r.crosswalks else 0.0))
+            trims.append(widest + (30.0 if len(others) > 2 else 8.0) + (22.0 if r.crosswalks else 0.0))
         r.trim = (trims[0], trims[1])
 
 

@@ -1,0 +1,121 @@
+"""Rendered samples: files, geometry against the image, determinism, the stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from algt.cli import main
+from algt.data.sample import FILE_KINDS, ROI_OFFSET, list_samples, read_sample
+from algt.data.synthetic import STYLES, SyntheticStream, generate_samples, write_split
+from algt.graph.io import load_benchmark_pickle, load_graph_pickle
+
+SEED, COUNT = 5, 3
+
+
+@pytest.fixture(scope="module")
+def eval_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth-a")
+    assert main(["synth", str(out), "--samples", str(COUNT), "--seed", str(SEED), "--split", "eval",
+                 "--preview"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def samples(eval_dir):
+    return [read_sample(eval_dir, i) for i in list_samples(eval_dir)]
+
+
+def test_file_set_and_dtypes(eval_dir, samples):
+    ids = list_samples(eval_dir)
+    assert len(ids) == COUNT
+    names = {p.name for p in eval_dir.iterdir()}
+    assert names == {f"{i}-{f}" for i in ids for f in FILE_KINDS.values()} | {"annotations.pickle", "preview.png"}
+    for s in samples:
+        assert s.rgb_context.shape == (512, 512, 3) and s.rgb_context.dtype == np.uint8
+        assert s.rgb.shape == (256, 256, 3)
+        for a in (s.sdf_context, s.sdf_ego_context, s.drivable):
+            assert a.shape == (512, 512) and a.dtype == np.uint8
+        assert set(np.unique(s.drivable)) <= {0, 128, 255}
+        assert list(s.graph.nodes) == list(range(s.graph.number_of_nodes()))
+        assert all(p.dtype == np.float64 and p.shape == (2,) for _, p in s.graph.nodes(data="pos"))
+
+
+def test_annotations_are_benchmark_format(eval_dir):
+    ann = load_benchmark_pickle(eval_dir / "annotations.pickle")
+    assert set(ann) <= set(STYLES)
+    graphs = {sid: g for city in ann.values() for sid, g in city["eval"].items()}
+    assert set(graphs) == set(list_samples(eval_dir))
+    for sid, g in graphs.items():
+        assert sid.startswith(next(c for c in ann if sid in ann[c]["eval"]))
+        on_disk = load_graph_pickle(eval_dir / f"{sid}-graph.gpickle")
+        assert list(g.edges) == list(on_disk.edges)
+
+
+def test_ego_near_roi_bottom_centre_and_nodes_inside_roi(samples):
+    for s in samples:
+        g = s.graph
+        assert g.number_of_nodes() >= 10
+        ego = g.nodes[0]["pos"]
+        assert np.linalg.norm(ego - [128, 255]) < 30  # pose noise sigma 5 px
+        xy = np.array([p for _, p in g.nodes(data="pos")])
+        assert (xy >= 0).all() and (xy < 256).all()
+        assert max(d for _, d in g.in_degree()) <= 1  # a tree, like the real annotations
+
+
+def test_graph_lies_on_rendered_lanes(samples):
+    for s in samples:
+        g = s.graph
+        mids = np.array([(g.nodes[u]["pos"] + g.nodes[v]["pos"]) / 2 for u, v in g.edges]) + ROI_OFFSET
+        cols, rows = np.round(mids).astype(int).T
+        assert (s.sdf_ego_context[rows, cols] >= 200).all()
+        assert (s.sdf_context[rows, cols] >= 200).all()
+        # the painted road surface is under the lanes (the image agrees with the graph)
+        assert np.mean(s.drivable[rows, cols] == 128) > 0.9
+        # and lane pixels look like road: asphalt is greyer than the image average off-road
+        road = s.rgb_context[s.drivable == 128].astype(float)
+        assert road.std(axis=1).mean() < 25
+
+
+def test_same_seed_byte_identical_files(eval_dir, tmp_path):
+    again = write_split(tmp_path, COUNT, SEED, split="eval", progress=False)
+    for p in eval_dir.iterdir():
+        if p.name != "preview.png":
+            assert (again / p.name).read_bytes() == p.read_bytes(), p.name
+
+
+def test_different_seed_differs(samples):
+    (_, other), = list(generate_samples(1, SEED + 1, "eval"))
+    assert not np.array_equal(other.rgb_context, samples[0].rgb_context)
+    assert other.sample_id != samples[0].sample_id
+
+
+def test_skips_complete_samples(eval_dir):
+    before = {p.name: p.stat().st_mtime_ns for p in eval_dir.iterdir()}
+    write_split(eval_dir, COUNT, SEED, split="eval", progress=False)
+    after = {p.name: p.stat().st_mtime_ns for p in eval_dir.iterdir()}
+    assert all(after[n] == t for n, t in before.items() if n.endswith(".png") and n != "preview.png")
+
+
+def test_bad_split_is_a_clear_error():
+    with pytest.raises(ValueError, match="split"):
+        next(generate_samples(1, 0, "validation"))
+
+
+def test_stream_readers_draw_different_worlds(monkeypatch, samples):
+    import torch
+
+    from algt.data.synthetic import stream
+
+    class Info:
+        def __init__(self, i, n):
+            self.id, self.num_workers = i, n
+
+    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: Info(1, 2))
+    assert stream._stream_position() == (1, 2)
+    first = next(iter(SyntheticStream(SEED, split="eval")))
+    assert first.sample_id.split("_")[2].endswith("00001")  # world 1 of the eval split
+    assert first.graph.number_of_nodes() >= 10
+    assert not np.array_equal(first.rgb_context, samples[0].rgb_context)
+    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: Info(0, 2))
+    assert stream._stream_position() == (0, 2)
