@@ -38,9 +38,9 @@ def _defaults() -> dict:
             "val_dir": None,          # directory of samples for validation (None: no validation)
             "stream": False,          # train on the synthetic stream instead of train_dir
             "stream_split": "train",
-            "val_samples": 0,         # >0 and no val_dir: validate on this many synthetic val samples
+            "val_samples": 0,         # >0 and no val_dir: validate on this many synthetic eval samples
             "batch_size": 8,          # per process
-            "num_workers": 0,
+            "num_workers": 0,         # DataLoader workers for train_dir (the stream runs in-process)
             "augment": {
                 "enabled": True,
                 "brightness": 0.2,    # multiplicative jitter, +-
@@ -155,7 +155,13 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> list[tuple[dict, str]
 
 
 def _parse_value(text: str) -> Any:
-    return yaml.safe_load(text) if text != "" else ""
+    value = yaml.safe_load(text) if text != "" else ""
+    if isinstance(value, str):  # YAML 1.1 reads "3e-4" (no dot) as a string
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    return value
 
 
 def apply_overrides(cfg: dict, overrides: Iterable[str], where: str = "command line") -> dict:

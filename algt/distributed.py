@@ -12,7 +12,7 @@ import torch
 import torch.distributed as dist
 
 __all__ = ["init_distributed", "is_distributed", "rank", "world_size", "is_main_process",
-           "barrier", "all_reduce_mean", "cleanup"]
+           "barrier", "all_reduce_mean", "broadcast_buffers", "cleanup"]
 
 
 def init_distributed(device: str = "auto") -> torch.device:
@@ -60,6 +60,16 @@ def all_reduce_mean(values: dict[str, float], device: torch.device) -> dict[str,
     dist.all_reduce(t)
     t /= world_size()
     return dict(zip(keys, t.tolist()))
+
+
+def broadcast_buffers(model: torch.nn.Module) -> None:
+    """Copy rank 0's buffers (BatchNorm running statistics) to every rank.
+
+    DDP syncs buffers at the start of each forward, so after the last step they differ by one
+    step's statistics; this makes every rank's model identical (before saving or evaluating)."""
+    if is_distributed():
+        for buffer in model.buffers():
+            dist.broadcast(buffer.data, src=0)
 
 
 def cleanup() -> None:

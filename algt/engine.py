@@ -242,9 +242,9 @@ def _train_batches(cfg: Mapping, start_step: int, rank: int, world: int) -> Iter
     workers = int(data["num_workers"])
     if data["stream"]:
         stream = SyntheticStreamDataset(int(cfg["seed"]), data["stream_split"], rep, n, augment, rank=rank,
-                                        batch_size=int(data["batch_size"]), start_step=start_step)
-        return iter(DataLoader(stream, batch_size=None, num_workers=workers, generator=g,
-                               persistent_workers=False))
+                                        world_size=world, batch_size=int(data["batch_size"]),
+                                        start_step=start_step)
+        return iter(stream)
     if not data["train_dir"]:
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")
     dataset = SampleDirDataset(data["train_dir"], rep, n, augment)
@@ -262,8 +262,8 @@ def build_val_loader(cfg: Mapping) -> DataLoader | None:
     elif data["val_samples"]:
         from algt.data.synthetic import generate_samples
 
-        samples = generate_samples(int(data["val_samples"]), seed=int(cfg["seed"]) + 1, split="val")
-        dataset = _ListDataset([sample_to_item(s, rep, n) for s in samples])
+        samples = generate_samples(int(data["val_samples"]), seed=int(cfg["seed"]), split="eval")
+        dataset = _ListDataset([sample_to_item(s, rep, n) for _, s in samples])
     else:
         return None
     return DataLoader(dataset, batch_size=int(data["batch_size"]), shuffle=False, collate_fn=collate_fn,
@@ -416,8 +416,11 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
             train_model = model
             if world > 1:
                 ids = [device.index] if device.type == "cuda" else None
+                # a zero loss weight leaves a head without gradient: DDP must look for unused parameters
+                weights = {**cfg["loss"], **stage["losses"]}
+                unused = any(float(weights[k]) == 0 for k in ("alpha", "beta", "mask_weight") if k in weights)
                 train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids,
-                                                                        find_unused_parameters=True)
+                                                                        find_unused_parameters=unused)
             batches = _train_batches(cfg, step, rank, world)
             while step < stage_end:
                 marks = [stage_end]
@@ -443,6 +446,7 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
                     raise NonFiniteLossError(f"{exc} in stage {stage['name']!r}: training stopped; {where}. "
                                              "Lower train.lr, check the data, or use train.grad_clip.") from None
                 step += chunk
+                dist_utils.broadcast_buffers(model)
                 if stop_after is not None and step >= stop_after:
                     return model
                 val_due = int(tcfg["val_every"]) > 0 and step % int(tcfg["val_every"]) == 0

@@ -8,7 +8,7 @@ import numpy as np
 from algt.data.sample import Sample, draw_graph_mask, sdf_from_graph, write_sample
 
 TINY_MODEL = [
-    "model.backbone=resnet18", "model.pretrained=false", "model.input_size=64", "model.hidden_dim=32",
+    "model.backbone=efficientnet_lite0", "model.pretrained=false", "model.input_size=64", "model.hidden_dim=32",
     "model.enc_layers=1", "model.dec_layers=1", "model.nheads=2", "model.dim_feedforward=64",
     "model.num_queries=4", "model.dropout=0.0", "model.points=8",
 ]

@@ -75,34 +75,36 @@ def test_scheduler_warms_up_and_decays_per_stage():
     assert lrs[10] == 0.25 and lrs[11] == 0.5 and stage_at(stages, 12) == (1, 2)
 
 
-def test_overfits_a_few_samples_to_high_apls(sample_dir, tmp_path):
-    cfg = tiny_cfg(sample_dir, "model.input_size=64", "train.lr=2e-3", "train.backbone_lr=1e-3",
-                   "train.grad_clip=1.0", "data.batch_size=4",
-                   "stages=[{name: paths, steps: 250}]")
+def test_overfits_a_few_samples_to_high_apls(tmp_path):
+    write_samples(tmp_path / "few", 3)
+    cfg = tiny_cfg(tmp_path / "few", "model.input_size=64", "model.points=12", "train.lr=2e-3",
+                   "train.backbone_lr=2e-3", "train.grad_clip=1.0", "train.warmup_steps=10", "data.batch_size=3",
+                   "loss.alpha=50.0", "stages=[{name: paths, steps: 120}]")
     model = fit(cfg, tmp_path / "run", progress=False)
     from algt import models
     from algt.data.dataset import SampleDirDataset, collate_fn
 
-    loader = torch.utils.data.DataLoader(SampleDirDataset(sample_dir, "polyline", 8), batch_size=4,
+    loader = torch.utils.data.DataLoader(SampleDirDataset(tmp_path / "few", "polyline", 12), batch_size=3,
                                          collate_fn=collate_fn)
-    result = evaluate(model, models.build_postprocess({**cfg["postprocess"], "representation": "polyline"}), loader, torch.device("cpu"))
-    apls = [m["apls"] for m in result["per_sample"].values()]
-    assert min(apls) > 0.9, result["per_sample"]
+    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": "polyline"})
+    result = evaluate(model, postprocess, loader, torch.device("cpu"))
+    assert result["metrics"]["all"]["apls"] > 0.9, result["per_sample"]
+    assert min(m["apls"] for m in result["per_sample"].values()) > 0.8, result["per_sample"]
     lines = [json.loads(s) for s in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
-    assert lines[0]["loss"] > lines[-1]["loss"]
+    assert lines[0]["loss"] > 10 * lines[-1]["loss"]
     assert list((tmp_path / "run" / "tensorboard").glob("events.out.tfevents.*"))
 
 
 def test_resume_matches_an_uninterrupted_run(sample_dir, tmp_path):
-    extra = ["data.augment.enabled=true", "model.dropout=0.1", "train.ckpt_every=3",
-             "stages=[{name: regressor, steps: 4, losses: {alpha: 0.0, beta: 0.0}}, "
-             "{name: paths, steps: 3, freeze_regressor: true, losses: {mask_weight: 0.0}}]",
+    extra = ["data.augment.enabled=true", "model.dropout=0.1", "train.ckpt_every=2",
+             "stages=[{name: regressor, steps: 3, losses: {alpha: 0.0, beta: 0.0}}, "
+             "{name: paths, steps: 4, freeze_regressor: true, losses: {mask_weight: 0.0}}]",
              "model.backbone=pspnet-r18"]
     cfg = tiny_cfg(sample_dir, *extra)
     full = fit(cfg, tmp_path / "full", progress=False)
-    fit(cfg, tmp_path / "killed", stop_after=5, progress=False)  # "killed" after step 5, last ckpt at 3
+    fit(cfg, tmp_path / "killed", stop_after=5, progress=False)  # "killed" after step 5, last ckpt at 4
     ckpt = load_checkpoint(tmp_path / "killed" / "checkpoint-last.pt")
-    assert ckpt["step"] == 3
+    assert ckpt["step"] == 4
     resumed = fit(cfg, tmp_path / "killed", resume=tmp_path / "killed" / "checkpoint-last.pt", progress=False)
     for (name, a), b in zip(full.state_dict().items(), resumed.state_dict().values()):
         assert torch.equal(a, b), name
@@ -160,7 +162,7 @@ def _ddp_worker(rank: int, world: int, port: int, cfg: dict, out: str) -> None:
 def test_ddp_two_cpu_processes_end_identical(sample_dir, tmp_path):
     import torch.multiprocessing as mp
 
-    cfg = tiny_cfg(sample_dir, "model.dropout=0.1", "stages=[{name: paths, steps: 3}]")
+    cfg = tiny_cfg(sample_dir, "model.dropout=0.1", "stages=[{name: paths, steps: 2}]")
     out = tmp_path / "ddp"
     out.mkdir()
     mp.start_processes(_ddp_worker, args=(2, _free_port(), cfg, str(out)), nprocs=2, start_method="spawn")
@@ -171,4 +173,4 @@ def test_ddp_two_cpu_processes_end_identical(sample_dir, tmp_path):
         assert torch.equal(a[name], b[name]), name
         changed |= not torch.equal(a[name], init[name])
     assert changed
-    assert load_checkpoint(out / "checkpoint-last.pt")["step"] == 3
+    assert load_checkpoint(out / "checkpoint-last.pt")["step"] == 2

@@ -55,13 +55,15 @@ def run(args) -> int:
         if saved.get("stages") != cfg["stages"] or saved.get("model") != cfg["model"]:
             raise ValueError(f"{args.resume}: checkpoint was trained with another model or stages "
                              "than this config; resume with the run's config.yaml")
+    main = True
     try:
         fit(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+        main = distributed.is_main_process()
     except NonFiniteLossError as exc:
         print(f"algt train: error: {exc}", file=sys.stderr)
         return 3
     finally:
         distributed.cleanup()
-    if distributed.is_main_process():
+    if main:
         print(f"done: checkpoints, config.yaml and metrics.jsonl in {args.out}")
     return 0

@@ -154,35 +154,47 @@ class StepBatchSampler(Sampler):
 class SyntheticStreamDataset(IterableDataset):
     """The synthetic stream as collated training batches, deterministic in ``(seed, rank, step)``.
 
-    Draw ``k`` of rank ``r`` is the first sample of ``SyntheticStream(seed=mix(seed, r, k))``; the
-    batch of step ``s`` holds draws ``s * batch_size ... (s + 1) * batch_size - 1``. It yields whole
-    batches (use ``DataLoader(batch_size=None)``): worker ``w`` of ``W`` makes the batches of steps
-    ``start_step + w + i * W``, which the DataLoader returns in step order, and a resumed run starts
-    at the step where the killed one stopped.
+    Rank ``r`` of ``W`` reads the sample sequence of worlds ``r, r + W, r + 2W, ...``
+    (:func:`algt.data.synthetic.world_samples`, ``SAMPLES_PER_WORLD`` samples each), so ranks never
+    share a sample; the batch of step ``s`` is that sequence's samples ``s * B ... (s + 1) * B - 1``.
+    A resumed run starts at its step (re-drawing at most one world's earlier samples). It yields
+    whole batches (``DataLoader(batch_size=None)``) from one reader: the order must not depend on
+    worker scheduling, so use it with ``num_workers=0``.
     """
 
-    def __init__(self, seed: int, split: str = "train", representation: str = "polyline", n: int = 20,
-                 augment: Mapping | None = None, rank: int = 0, batch_size: int = 8, start_step: int = 0):
+    def __init__(self, seed: int, split: str = "train", representation: str = "polyline", n: int | None = 20,
+                 augment: Mapping | None = None, rank: int = 0, world_size: int = 1, batch_size: int = 8,
+                 start_step: int = 0):
         self.seed, self.split = seed, split
         self.representation, self.n, self.augment = representation, n, augment
-        self.rank, self.batch_size, self.start_step = rank, batch_size, start_step
+        self.rank, self.world_size = rank, world_size
+        self.batch_size, self.start_step = batch_size, start_step
 
-    def sample(self, draw: int) -> Sample:
-        from algt.data.synthetic import SyntheticStream
+    def samples(self, start: int) -> Iterator[tuple[int, Sample]]:
+        """``(draw, sample)`` of this rank's sequence from draw ``start`` on."""
+        import itertools
 
-        return next(iter(SyntheticStream(seed=_mix(self.seed, self.rank, draw), split=self.split)))
+        from algt.data.synthetic import SAMPLES_PER_WORLD, world_samples
 
-    def item(self, draw: int) -> tuple[torch.Tensor, dict]:
-        rng = np.random.default_rng(_mix(self.seed, self.rank, draw, 2))
-        return sample_to_item(self.sample(draw), self.representation, self.n, self.augment, rng)
+        per_world = SAMPLES_PER_WORLD[self.split]
+        j, skip = divmod(start, per_world)
+        draw = start - skip
+        for w in itertools.count(self.rank + j * self.world_size, self.world_size):
+            for _, sample in world_samples(self.seed, self.split, w):
+                if draw >= start:
+                    yield draw, sample
+                draw += 1
 
     def __iter__(self) -> Iterator[tuple[torch.Tensor, list[dict]]]:
-        info = torch.utils.data.get_worker_info()
-        worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
-        step = self.start_step + worker
-        while True:
-            yield collate_fn([self.item(step * self.batch_size + j) for j in range(self.batch_size)])
-            step += workers
+        if torch.utils.data.get_worker_info() is not None and torch.utils.data.get_worker_info().num_workers > 1:
+            raise ValueError("the synthetic stream needs data.num_workers=0 (its order must be deterministic)")
+        batch = []
+        for draw, sample in self.samples(self.start_step * self.batch_size):
+            rng = np.random.default_rng(_mix(self.seed, self.rank, draw, 2))
+            batch.append(sample_to_item(sample, self.representation, self.n, self.augment, rng))
+            if len(batch) == self.batch_size:
+                yield collate_fn(batch)
+                batch = []
 
 
 def collate_fn(batch: list[tuple[torch.Tensor, dict]]) -> tuple[torch.Tensor, list[dict]]:
