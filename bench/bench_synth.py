@@ -20,15 +20,18 @@ def main() -> None:
     cv2.setNumThreads(1)
     from algt.data.synthetic import SAMPLES_PER_WORLD, generate_samples
 
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     first = None
     for i, _ in enumerate(generate_samples(args.samples, args.seed, args.split)):
         if i == 0:
-            first = time.perf_counter() - start
-    total = time.perf_counter() - start
+            first = time.process_time() - cpu_start
+    wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     per_world = SAMPLES_PER_WORLD[args.split]
-    print(f"{args.samples} {args.split} samples ({per_world} per world) in {total:.2f} s on one core: "
-          f"{args.samples / total:.1f} samples/s (first sample after {first:.2f} s: world build + render)")
+    print(f"{args.samples} {args.split} samples ({per_world} per world), one thread: "
+          f"{args.samples / cpu:.1f} samples/s of CPU time ({cpu:.2f} s), "
+          f"{args.samples / wall:.1f} samples/s wall ({wall:.2f} s, includes other load on the machine); "
+          f"world build + render {first:.2f} s CPU")
 
 
 if __name__ == "__main__":

@@ -39,11 +39,19 @@ def _poly(canvas, points, value) -> None:
     cv2.fillPoly(canvas, [_fix(points)], value, cv2.LINE_8, SHIFT)
 
 
+def _band(canvas, centre: np.ndarray, half_width: float, value) -> None:
+    """Fill the strip of ``half_width`` px either side of a polyline (flat ends; far cheaper than a
+    thick cv2 polyline, which stamps a disc per vertex)."""
+    n = _normals(centre) * half_width
+    _poly(canvas, np.vstack([centre + n, (centre - n)[::-1]]), value)
+
+
 def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cell: int) -> np.ndarray:
     """Value noise in [-1, 1] with features of about ``cell`` px, float32 (H, W)."""
     h, w = shape
     coarse = rng.uniform(-1, 1, (h // cell + 3, w // cell + 3)).astype(np.float32)
-    big = cv2.resize(coarse, ((w // cell + 3) * cell, (h // cell + 3) * cell), interpolation=cv2.INTER_CUBIC)
+    interpolation = cv2.INTER_CUBIC if cell >= 16 else cv2.INTER_LINEAR
+    big = cv2.resize(coarse, ((w // cell + 3) * cell, (h // cell + 3) * cell), interpolation=interpolation)
     return np.clip(big[cell:cell + h, cell:cell + w], -1, 1)
 
 
@@ -100,17 +108,17 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     verge_w = {id(r): (rng.uniform(8, 22) if rng.random() < style.verge else 0.0) for r in world.roads}
     side_w = {id(r): rng.uniform(9, 16) for r in world.roads}
     for r in world.roads:
-        _line(label, r.centre, SIDEWALK, 2 * (r.half_width + verge_w[id(r)] + side_w[id(r)]))
+        _band(label, r.centre, r.half_width + verge_w[id(r)] + side_w[id(r)], SIDEWALK)
     for lot in world.parking:
         grown = lot.mean(0) + (lot - lot.mean(0)) * 1.08
         _poly(label, grown, SIDEWALK)
     for r in world.roads:
         if verge_w[id(r)] > 0:
-            _line(label, r.centre, VERGE, 2 * (r.half_width + verge_w[id(r)]))
+            _band(label, r.centre, r.half_width + verge_w[id(r)], VERGE)
     for lot in world.parking:
         _poly(label, lot, PARKING)
     for r in world.roads:
-        _line(label, r.centre, ROAD, 2 * r.half_width)
+        _band(label, r.centre, r.half_width, ROAD)
     _fill_junctions(world, label)
     islands = []
     for r in world.roads:
@@ -120,7 +128,7 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
             if end > 40:
                 island = _cut(r.base, 10, end)
                 islands.append(island)
-                _line(label, island, ISLAND if rng.random() < 0.5 else VERGE, r.median - 6)
+                _band(label, island, r.median / 2 - 3, ISLAND if rng.random() < 0.5 else VERGE)
 
     drivable = np.zeros(shape, np.uint8)
     drivable[label == ROAD] = 128
@@ -139,14 +147,18 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     colours[ROAD] = style.asphalt
     colours[PARKING] = np.array(style.asphalt, np.float32) * 1.06
     colours[ISLAND] = np.array(style.concrete, np.float32) * 0.95
-    img = colours[label]
-    ground = label == GROUND
-    gm = (ground_mix ** 2)[ground][:, None]
-    img[ground] = grass * (1 - gm) + soil * gm
+    colours[GROUND] = grass
+    lut = np.zeros((256, 1, 3), np.uint8)
+    lut[:6, 0] = np.clip(np.round(colours), 0, 255)
+    img = cv2.LUT(cv2.merge([label, label, label]), lut).astype(np.float32)  # colours[label], fast
+    ground_weight = ground_mix * ground_mix * (label == GROUND)
+    img += ground_weight[..., None] * (soil - grass)
     shade = 1 + amp_mid[label] * mid + amp_fine[label] * fine
-    paved = (label == ROAD) | (label == PARKING)
     patch = smooth_noise(rng, shape, 64)
-    shade += paved * (0.10 * (patch > 0.45) - 0.08 * (patch < -0.55)).astype(np.float32)
+    patches = (patch > 0.45).astype(np.float32) * np.float32(0.10)
+    patches -= (patch < -0.55) * np.float32(0.08)
+    patches *= (label == ROAD) | (label == PARKING)
+    shade += patches
     img *= shade[..., None]
 
     # ---- markings
@@ -156,9 +168,11 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     for lot in world.parking:
         _paint_parking(lot, white)
     wear = np.clip(1 - style.marking_wear * (0.5 + 0.5 * smooth_noise(rng, shape, 6)), 0.1, 1.0)
+    flat, flat_wear = img.reshape(-1, 3), wear.reshape(-1)
     for mask, colour in ((white, style.white), (yellow, style.yellow)):
-        a = (mask.astype(np.float32) * np.float32(1 / 255.0)) * wear
-        img += a[..., None] * (np.array(colour, np.float32) - img)
+        idx = np.flatnonzero(mask)  # markings cover a few % of the world: blend only there
+        a = (mask.reshape(-1)[idx].astype(np.float32) * np.float32(1 / 255.0) * flat_wear[idx])[:, None]
+        flat[idx] += a * (np.array(colour, np.float32) - flat[idx])
 
     # ---- cars, buildings, shadows
     shadow = np.zeros(shape, np.uint8)
