@@ -1,0 +1,107 @@
+import networkx as nx
+import numpy as np
+import pytest
+import torch
+
+from algt.graph.curves import encode_path, to_normalised
+from algt.models import MODEL_DEFAULTS, build_criterion, build_model, build_postprocess, num_control_points
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+TINY = {"backbone": "pspnet-r18", "input_size": 64, "feature_size": 4, "hidden_dim": 32, "enc_layers": 1,
+        "dec_layers": 1, "num_queries": 4, "nheads": 4, "dim_feedforward": 64, "dropout": 0.0}
+
+
+@pytest.mark.parametrize("representation,points,n_cp", [("polyline", None, 20), ("bezier", None, 11), ("bezier", 3, 4)])
+def test_forward_shapes_and_ranges(representation, points, n_cp):
+    torch.manual_seed(0)
+    cfg = {**TINY, "representation": representation, "points": points}
+    model = build_model(cfg)
+    assert num_control_points(cfg) == n_cp and model.has_regressor
+    out = model(torch.rand(2, 3, 128, 128))
+    assert out["pred_logits"].shape == (2, 4)
+    assert out["pred_points"].shape == (2, 4, n_cp, 2)
+    assert out["pred_points"].min() >= 0 and out["pred_points"].max() <= 1
+    assert out["context_mask"].shape == out["ego_mask"].shape == (2, 1, 64, 64)
+    masks = model.forward_masks(torch.rand(2, 3, 128, 128))
+    assert set(masks) == {"context_mask", "ego_mask"}
+
+
+def test_backbone_without_regressor_gives_paths_only():
+    model = build_model({**TINY, "backbone": "resnet18", "feature_size": None})
+    out = model(torch.rand(2, 3, 64, 64))
+    assert set(out) == {"pred_logits", "pred_points"} and not model.has_regressor
+    with pytest.raises(ValueError, match="no ego-lane regressor"):
+        model.forward_masks(torch.rand(1, 3, 64, 64))
+
+
+def test_bad_images_and_config_keys_are_clear_errors():
+    model = build_model(TINY)
+    with pytest.raises(ValueError, match=r"\(B, 3, H, W\)"):
+        model(torch.rand(1, 4, 64, 64))
+    with pytest.raises(ValueError, match="float"):
+        model(torch.zeros(1, 3, 64, 64, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="num_querys"):
+        build_model({"num_querys": 5})
+    with pytest.raises(ValueError, match="representation"):
+        build_postprocess({"representation": "spline"})
+    assert "backbone" in MODEL_DEFAULTS and MODEL_DEFAULTS["num_queries"] == 10
+
+
+def test_regressor_freezing_survives_train_mode():
+    model = build_model(TINY)
+    model.set_regressor_trainable(False)
+    model.train()
+    regressor = model.backbone.regressor
+    assert not regressor.training and model.transformer.training
+    assert not any(p.requires_grad for p in regressor.parameters())
+    out = model(torch.rand(1, 3, 64, 64))
+    build_criterion({"mask_weight": 0})(out, [{"points": torch.rand(2, 20, 2)}])["loss"].backward()
+    assert model.input_proj.weight.grad is not None
+    model.set_regressor_trainable(True)
+    assert regressor.training and all(p.requires_grad for p in regressor.parameters())
+
+
+def test_postprocess_gives_graphs_in_roi_pixels():
+    outputs = {"pred_logits": torch.tensor([[5.0, -5.0], [-5.0, -5.0]]),
+               "pred_points": torch.stack([torch.linspace(0.9, 0.1, 20)] * 2, dim=1).expand(2, 2, 20, 2) * 0.5 + 0.25}
+    results = build_postprocess({"p_min": 0.5})(outputs)
+    assert len(results) == 2
+    first, second = results
+    assert first["points"].shape == (2, 20, 2) and np.allclose(first["points"][0, 0], [0.7 * 256] * 2)
+    assert first["scores"][0] > 0.99 and first["scores"][1] < 0.01
+    assert isinstance(first["graph"], nx.DiGraph) and first["graph"].number_of_nodes() > 1
+    pos = np.array([first["graph"].nodes[n]["pos"] for n in first["graph"]])
+    assert pos.min() >= 0.25 * 256 - 1e-6 and pos.max() <= 0.75 * 256 + 1e-6
+    assert second["graph"].number_of_nodes() == 0  # nothing above p_min
+
+    bezier = build_postprocess({"representation": "bezier", "curve_samples": 7})(
+        {"pred_logits": torch.ones(1, 1), "pred_points": torch.rand(1, 1, 4, 2)})[0]
+    assert bezier["points"].shape == (1, 7, 2)
+
+
+def test_tiny_model_fits_one_sample():
+    """A few optimiser steps on one fixed sample: the loss falls and the matched path moves toward the GT."""
+    torch.manual_seed(0)
+    model = build_model({**TINY, "backbone": "resnet18", "feature_size": None, "input_size": 32})
+    gt_px = np.array([[128.0, 255.0], [128.0, 150.0], [180.0, 60.0]])
+    target = {"points": torch.tensor(to_normalised(encode_path(gt_px, "polyline", 20)), dtype=torch.float32)[None]}
+    criterion = build_criterion()
+    optimiser = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    images = torch.rand(2, 3, 32, 32)
+    losses = []
+    for _ in range(25):
+        out = model(images)
+        loss = criterion(out, [target, target])["loss"]
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.5 * losses[0]

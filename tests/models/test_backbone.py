@@ -1,0 +1,69 @@
+import pytest
+import torch
+
+from algt.models.backbone import create_backbone, list_backbones
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+SIZE = 32  # tiny input: stride-32 backbones give 1x1 maps, so batch 2 (BatchNorm needs > 1 value)
+
+EXPECTED_STRIDE = {"pspnet": 8, "pspnet-r18": 8, "resnet18": 32, "resnet50": 32, "vit_b_16": 16,
+                   "efficientnet_lite0": 32, "pspnet+resnet50": 8, "pspnet-r18+resnet18": 8,
+                   "pspnet-r18+efficientnet_lite0": 8}
+
+
+def test_registry_lists_the_method_backbones():
+    assert set(EXPECTED_STRIDE) == set(list_backbones())
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_STRIDE))
+def test_backbone_forward_backward(name):
+    torch.manual_seed(0)
+    kwargs = {"image_size": SIZE} if name == "vit_b_16" else {}
+    if name in ("pspnet", "pspnet+resnet50"):
+        kwargs["encoder"] = "resnet18"  # the dilated ResNet-50 backward takes seconds; its forward is tested below
+    backbone = create_backbone(name, **kwargs)
+    x = torch.randn(2, 3, SIZE, SIZE)
+    out = backbone(x)
+    side = SIZE // EXPECTED_STRIDE[name]
+    assert out["features"].shape == (2, backbone.num_channels, side, side)
+    has_regressor = name.startswith("pspnet")
+    assert (backbone.regressor is not None) == has_regressor
+    if has_regressor:
+        assert out["context_mask"].shape == out["ego_mask"].shape == (2, 1, SIZE, SIZE)
+    loss = sum(v.float().square().mean() for v in out.values())
+    loss.backward()
+    stem = next(p for p in backbone.parameters() if p.dim() == 4)
+    assert stem.grad is not None and torch.isfinite(stem.grad).all()
+
+
+@torch.no_grad()
+def test_pspnet_default_encoder_is_a_dilated_resnet50():
+    backbone = create_backbone("pspnet").eval()
+    out = backbone(torch.randn(1, 3, SIZE, SIZE))
+    assert out["features"].shape == (1, 512, SIZE // 8, SIZE // 8)
+    assert backbone.regressor.ego_net.encoder.conv1.in_channels == 4
+
+
+def test_pspnet_encoder_depth_and_output_stride_are_options():
+    backbone = create_backbone("pspnet", encoder="resnet34", output_stride=16).eval()
+    with torch.no_grad():
+        out = backbone(torch.randn(1, 3, SIZE, SIZE))
+    assert out["features"].shape[-1] == SIZE // 16
+    assert out["ego_mask"].shape[-2:] == (SIZE, SIZE)
+
+
+def test_bad_names_and_options_are_clear_errors():
+    with pytest.raises(ValueError, match="unknown backbone 'resnet9'"):
+        create_backbone("resnet9")
+    with pytest.raises(ValueError, match="encoder"):
+        create_backbone("resnet18", encoder="resnet50")
+    with pytest.raises(ValueError, match="unknown encoder"):
+        create_backbone("pspnet", encoder="resnet19")

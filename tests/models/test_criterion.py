@@ -1,0 +1,91 @@
+import pytest
+import torch
+import torch.nn.functional as F
+
+from algt.models import build_criterion
+from algt.models.criterion import SetCriterion
+from algt.models.matcher import HungarianMatcher
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def fixed_batch(seed=0, n_cp=6):
+    g = torch.Generator().manual_seed(seed)
+    targets = [
+        {"points": torch.rand(3, n_cp, 2, generator=g), "sdf_context": torch.rand(32, 32, generator=g),
+         "sdf_ego_context": torch.rand(32, 32, generator=g)},
+        {"points": torch.zeros(0, n_cp, 2), "sdf_context": torch.rand(32, 32, generator=g),
+         "sdf_ego_context": torch.rand(32, 32, generator=g)},
+    ]
+    return targets
+
+
+def test_loss_decreases_on_a_fixed_batch():
+    torch.manual_seed(0)
+    targets = fixed_batch()
+    logits = torch.zeros(2, 5, requires_grad=True)
+    raw_points = torch.randn(2, 5, 6, 2, requires_grad=True)
+    masks = torch.zeros(2, 2, 1, 16, 16, requires_grad=True)  # masks at a smaller size than the targets
+    criterion = build_criterion({"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0})
+    optimiser = torch.optim.Adam([logits, raw_points, masks], lr=0.1)
+    history = []
+    for _ in range(20):
+        outputs = {"pred_logits": logits, "pred_points": raw_points.sigmoid(),
+                   "context_mask": masks[0], "ego_mask": masks[1]}
+        losses = criterion(outputs, targets)
+        optimiser.zero_grad()
+        losses["loss"].backward()
+        optimiser.step()
+        history.append({k: float(v.detach()) for k, v in losses.items()})
+    assert set(losses) == {"loss", "loss_points", "loss_exist", "loss_context_mask", "loss_ego_mask"}
+    first, last = history[0], history[-1]
+    assert last["loss_points"] < 0.3 * first["loss_points"]
+    assert last["loss_exist"] < 0.5 * first["loss_exist"]
+    assert last["loss_context_mask"] < first["loss_context_mask"] and last["loss_ego_mask"] < first["loss_ego_mask"]
+    assert last["loss"] < first["loss"]
+    assert torch.sigmoid(logits[1]).max() < 0.5  # the image without GT learns "no path"
+
+
+def test_total_is_the_weighted_sum_and_zero_weights_skip_terms():
+    targets = fixed_batch()
+    outputs = {"pred_logits": torch.randn(2, 5), "pred_points": torch.rand(2, 5, 6, 2),
+               "context_mask": torch.randn(2, 1, 32, 32), "ego_mask": torch.randn(2, 1, 32, 32)}
+    losses = SetCriterion(HungarianMatcher(2.0, 1.0), alpha=2.0, beta=3.0, mask_weight=0.5)(outputs, targets)
+    expected = 2.0 * losses["loss_points"] + 3.0 * losses["loss_exist"] + 0.5 * (
+        losses["loss_context_mask"] + losses["loss_ego_mask"])
+    assert torch.isclose(losses["loss"], expected)
+    sdf = torch.stack([t["sdf_context"] for t in targets])[:, None]
+    assert torch.isclose(losses["loss_context_mask"],
+                         F.binary_cross_entropy_with_logits(outputs["context_mask"], sdf))
+
+    masks_only = build_criterion({"alpha": 0, "beta": 0})(outputs, targets)
+    assert set(masks_only) == {"loss", "loss_context_mask", "loss_ego_mask"}
+    paths_only = build_criterion({"mask_weight": 0})(outputs, targets)
+    assert set(paths_only) == {"loss", "loss_points", "loss_exist"}
+    no_sdf = [{"points": t["points"]} for t in targets]
+    assert set(build_criterion()(outputs, no_sdf)) == {"loss", "loss_points", "loss_exist"}
+    with pytest.raises(ValueError, match="nothing to compute"):
+        build_criterion({"alpha": 0, "beta": 0})(outputs, no_sdf)
+
+
+def test_batch_without_any_gt_gives_finite_losses_and_gradients():
+    logits = torch.randn(2, 4, requires_grad=True)
+    points = torch.rand(2, 4, 3, 2, requires_grad=True)
+    targets = [{"points": torch.zeros(0, 3, 2)}, {"points": torch.zeros(0, 3, 2)}]
+    losses = build_criterion()({"pred_logits": logits, "pred_points": points}, targets)
+    assert losses["loss_points"] == 0
+    assert torch.isclose(losses["loss_exist"], F.binary_cross_entropy_with_logits(logits, torch.zeros(2, 4)))
+    losses["loss"].backward()
+    assert torch.isfinite(logits.grad).all() and points.grad is not None
+
+
+def test_unknown_loss_key_is_named():
+    with pytest.raises(ValueError, match="gamma"):
+        build_criterion({"gamma": 1.0})

@@ -1,0 +1,60 @@
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+from algt.models.matcher import HungarianMatcher
+
+
+def brute_force_cost(cost: np.ndarray) -> float:
+    """Minimal total cost of assigning every GT (column) a distinct query (row); cost (Q, K), K <= Q."""
+    q, k = cost.shape
+    if k == 0:
+        return 0.0
+    return min(sum(cost[rows[j], j] for j in range(k)) for rows in itertools.permutations(range(q), k))
+
+
+def cost_matrix(logits, points, gt, alpha, beta):
+    l1 = np.abs(points[:, None] - gt[None]).sum(axis=(2, 3))
+    return alpha * l1 + beta * (1.0 - 1.0 / (1.0 + np.exp(-logits)))[:, None]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_matcher_is_optimal_against_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    batch, queries, n_cp = 3, 5, 4
+    sizes = [int(rng.integers(0, queries + 1)) for _ in range(batch)]
+    sizes[seed % batch] = 0  # always one image without GT
+    alpha, beta = float(rng.uniform(0.5, 5)), float(rng.uniform(0.5, 5))
+    logits = rng.normal(size=(batch, queries))
+    points = rng.uniform(size=(batch, queries, n_cp, 2))
+    targets = [{"points": torch.tensor(rng.uniform(size=(k, n_cp, 2)))} for k in sizes]
+    outputs = {"pred_logits": torch.tensor(logits), "pred_points": torch.tensor(points)}
+
+    indices = HungarianMatcher(alpha, beta)(outputs, targets)
+
+    assert len(indices) == batch
+    for b, (rows, cols) in enumerate(indices):
+        assert rows.dtype == cols.dtype == torch.int64
+        assert len(rows) == len(cols) == sizes[b]
+        assert len(set(rows.tolist())) == sizes[b] and sorted(cols.tolist()) == list(range(sizes[b]))
+        cost = cost_matrix(logits[b], points[b], targets[b]["points"].numpy(), alpha, beta)
+        assert cost[rows.numpy(), cols.numpy()].sum() == pytest.approx(brute_force_cost(cost), rel=1e-6)
+
+
+def test_matcher_picks_the_obvious_assignment_and_handles_an_all_empty_batch():
+    gt = torch.tensor([[[0.9, 0.9]], [[0.1, 0.1]]])  # (K=2, n_cp=1, 2)
+    points = torch.tensor([[[[0.1, 0.1]], [[0.5, 0.5]], [[0.9, 0.9]]]])  # (B=1, Q=3, 1, 2)
+    outputs = {"pred_logits": torch.zeros(1, 3), "pred_points": points}
+    rows, cols = HungarianMatcher(1.0, 1.0)(outputs, [{"points": gt}])[0]
+    assert dict(zip(rows.tolist(), cols.tolist())) == {0: 1, 2: 0}
+
+    empty = HungarianMatcher()(outputs, [{"points": torch.zeros(0, 1, 2)}])
+    assert [len(r) for r, _ in empty] == [0]
+
+
+def test_matcher_rejects_mismatched_control_points():
+    outputs = {"pred_logits": torch.zeros(1, 2), "pred_points": torch.rand(1, 2, 3, 2)}
+    with pytest.raises(ValueError, match="control points"):
+        HungarianMatcher()(outputs, [{"points": torch.rand(1, 4, 2)}])
