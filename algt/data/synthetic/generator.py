@@ -24,7 +24,7 @@ from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
 from algt.data.synthetic.world import build_world
 
 SPLITS = {"train": 0, "eval": 1}
-SAMPLES_PER_WORLD = {"train": 192, "eval": 24}
+SAMPLES_PER_WORLD = {"train": 256, "eval": 24}
 MAX_WORLD_ATTEMPTS = 8
 
 
