@@ -61,15 +61,15 @@ class SetCriterion(nn.Module):
         losses = {}
         if self.alpha:
             if len(query_idx):
-                matched = points[batch_idx, query_idx]
+                matched = points[batch_idx, query_idx].float()  # float32 also under bf16 autocast
                 gt = torch.cat([t["points"][g] for t, (_, g) in zip(targets, indices)]).to(matched)
                 losses["loss_points"] = F.mse_loss(matched, gt)
             else:
                 losses["loss_points"] = points.sum() * 0.0  # keeps the graph connected for DDP
         if self.beta:
-            exist = torch.zeros_like(logits)
+            exist = torch.zeros_like(logits, dtype=torch.float32)
             exist[batch_idx, query_idx] = 1.0
-            losses["loss_exist"] = F.binary_cross_entropy_with_logits(logits, exist)
+            losses["loss_exist"] = F.binary_cross_entropy_with_logits(logits.float(), exist)
         return losses
 
     @staticmethod

@@ -1,8 +1,9 @@
 """PSPNet ego-lane regression (the UrbanLaneGraph baseline's regressor) and its two-stage stack.
 
 ``PSPNet``: dilated ResNet encoder (output stride 8) -> pyramid pooling over bins 1, 2, 3, 6 ->
-1x1 bottleneck (the *features*) -> upsampling decoder (3 x [2x bilinear, 3x3 conv, BN, PReLU])
--> 1x1 conv to one channel: regression-mask logits at input resolution.
+1x1 bottleneck (the *features*) -> upsampling decoder (3x3 conv, BN, PReLU at 1/8, 1/4, 1/2 of
+the input, 2x bilinear between) -> 1x1 conv to one channel -> bilinear to the input resolution:
+regression-mask logits.
 
 ``EgoLaneRegressor``: the context net (RGB -> all-lane centre-line mask) and the ego net
 (RGB + sigmoid(context mask), 4 channels -> ego successor mask). Its features (F1 of the method)
@@ -55,13 +56,17 @@ class PSPNet(nn.Module):
             nn.Conv2d(self.pyramid.out_channels, self.num_channels, 1, bias=False),
             nn.BatchNorm2d(self.num_channels), nn.ReLU(inplace=True),
         )
+        # The convolutions run at 1/8, 1/4 and 1/2 of the input and the logits are upsampled the
+        # last 2x: the SDF targets are smooth (20 px fall-off), and a conv at full resolution
+        # would cost as much as the whole encoder on CPU.
         layers: list[nn.Module] = [nn.Dropout2d(0.1)]
+        layers += [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
+                   for _ in range({8: 0, 16: 1, 32: 2}[output_stride])]
         prev = self.num_channels
-        for _ in range({8: 3, 16: 4, 32: 5}[output_stride] - len(DECODER_CHANNELS)):
-            layers += [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)]
-        for ch in DECODER_CHANNELS:
-            layers += [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
-                       nn.Conv2d(prev, ch, 3, padding=1, bias=False), nn.BatchNorm2d(ch), nn.PReLU()]
+        for i, ch in enumerate(DECODER_CHANNELS):
+            if i:
+                layers.append(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False))
+            layers += [nn.Conv2d(prev, ch, 3, padding=1, bias=False), nn.BatchNorm2d(ch), nn.PReLU()]
             prev = ch
         self.decoder = nn.Sequential(*layers)
         self.head = nn.Conv2d(prev, 1, 1)
