@@ -86,8 +86,8 @@ def bench_config(path: Path, steps: int, batch: int, peak: float) -> None:
         sixteen = torch.rand(16, 3, 512, 512)
         infer1 = timed(lambda: model(one), max(steps, 3))
         infer16 = timed(lambda: model(sixteen), 1)
-        with FlopCounterMode(display=False) as counter:
-            model(one)
+    with FlopCounterMode(display=False) as counter:  # outside no_grad: its module tracker needs autograd
+        model(one)
     flops = counter.get_total_flops()
     achieved = flops / infer1
     rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

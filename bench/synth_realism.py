@@ -4,7 +4,7 @@ Prints real and synthetic median (IQR) and the two-sample KS statistic (scipy.st
 nodes, maximal paths and split nodes per graph, path length (px) and net heading change along a
 path (degrees); aim: KS < 0.15 each.
 
-    .venv/bin/python bench/synth_realism.py [--samples 600] [--seed 3] [--split train]
+    .venv/bin/python bench/synth_realism.py [--samples 480] [--seed 3] [--split eval]
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import sys
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--samples", type=int, default=600)
+    parser.add_argument("--samples", type=int, default=480)
     parser.add_argument("--seed", type=int, default=3)
-    parser.add_argument("--split", default="train")
+    parser.add_argument("--split", default="eval", help="eval (default) draws 24 samples per world: more worlds per sample count")
     parser.add_argument("--real", default=None, help="annotations pickle (default ../shared/urbanlanegraph/...)")
     args = parser.parse_args()
     from algt.cli import main as cli

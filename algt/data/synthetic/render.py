@@ -130,6 +130,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
                 islands.append(island)
                 _band(label, island, r.median / 2 - 3, ISLAND if rng.random() < 0.5 else VERGE)
 
+    shadow = np.zeros(shape, np.uint8)
+    roofs = _place_buildings(world, style, rng, label, shadow, sun_dir, verge_w, side_w)
     drivable = np.zeros(shape, np.uint8)
     drivable[label == ROAD] = 128
     drivable[label == PARKING] = 255
@@ -175,9 +177,7 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
         flat[idx] += a * (np.array(colour, np.float32) - flat[idx])
 
     # ---- cars, buildings, shadows
-    shadow = np.zeros(shape, np.uint8)
     _paint_cars(world, style, rng, img, shadow, sun_dir)
-    roofs = _place_buildings(world, style, rng, label, shadow, sun_dir)
     _apply_shadow(img, shadow, style.shadow)
     for corners, colour, ridge in roofs:
         _poly(img, corners, tuple(float(c) for c in colour))
@@ -332,35 +332,66 @@ def _paint_cars(world: World, style: Style, rng, img, shadow, sun_dir) -> None:
         _poly(img, glass, (30.0, 32.0, 36.0))
 
 
-def _place_buildings(world: World, style: Style, rng, label, shadow, sun_dir) -> list:
-    """Buildings on free ground; returns roofs [(corners, colour, ridge polygon or None)]."""
+def _place_buildings(world: World, style: Style, rng, label, shadow, sun_dir, verge_w, side_w) -> list:
+    """Buildings on free ground: rows facing the roads (with driveways) plus scattered ones.
+
+    Draws their shadows into ``shadow`` and driveways into ``label``; returns the roofs
+    [(corners, colour, darker half or None)] to paint after the shadows.
+    """
     size = world.size
     occupied = cv2.dilate((label != GROUND).astype(np.uint8), np.ones((9, 9), np.uint8))
-    count = int(rng.poisson(style.buildings_per_mpx * size * size / 1e6))
-    along = np.array([math.cos(world.angle), math.sin(world.angle)])
-    roofs = []
-    for _ in range(count * 3):
-        if len(roofs) >= count:
-            break
-        c = rng.uniform(0, size, 2)
-        length, width = rng.uniform(50, 190), rng.uniform(45, 130)
-        jitter = rng.normal(0, 0.03)
-        t = along @ np.array([[math.cos(jitter), math.sin(jitter)], [-math.sin(jitter), math.cos(jitter)]])
-        if rng.random() < 0.5:
-            t = np.array([-t[1], t[0]])
+    roofs, driveways = [], []
+
+    def try_place(c, t, length, width) -> bool:
         corners = _rect(c, t, length, width)
         probe = np.vstack([corners, (corners + c) / 2, c[None]]).astype(int)
         if (probe < 0).any() or (probe >= size).any() or occupied[probe[:, 1], probe[:, 0]].any():
-            continue
+            return False
         _poly(occupied, _rect(c, t, length + 16, width + 16), 1)
         height = rng.uniform(15, 70)
         hull = cv2.convexHull(np.vstack([corners, corners + sun_dir * height]).astype(np.float32)).reshape(-1, 2)
         _poly(shadow, hull, 255)
         colour = np.array(style.roofs[rng.integers(len(style.roofs))], np.float32) * rng.uniform(0.85, 1.12)
-        ridge = None
+        half = None
         if rng.random() < 0.5:  # pitched roof: one half darker
-            ridge = np.stack([corners[0], corners[1], c + t * length / 2, c - t * length / 2])
-        roofs.append((corners, colour, ridge))
+            half = np.stack([corners[0], corners[1], c + t * length / 2, c - t * length / 2])
+        roofs.append((corners, colour, half))
+        return True
+
+    frontage = min(0.9, style.buildings_per_mpx / 30.0)
+    for r in world.roads:
+        pts = _densify(r.centre, 20.0)
+        normal = _normals(pts)
+        kerb = r.half_width + verge_w[id(r)] + side_w[id(r)]
+        for sign in (1, -1):
+            k = int(rng.integers(0, 4))
+            while k < len(pts) - 1:
+                along_len, depth = rng.uniform(45, 110), rng.uniform(45, 100)
+                step = int(np.ceil((along_len / 2 + 55 + 18 + rng.uniform(0, 30)) / 20.0))  # room for the next
+                if rng.random() < frontage:
+                    t = pts[min(k + 1, len(pts) - 1)] - pts[max(k - 1, 0)]
+                    t /= max(float(np.linalg.norm(t)), 1e-9)
+                    n = sign * normal[k]
+                    setback = kerb + rng.uniform(14, 45)
+                    placed = try_place(pts[k] + n * (setback + depth / 2), t, along_len, depth)
+                    if not placed:  # a smaller house closer to the road
+                        setback, depth = kerb + 14, depth * 0.6
+                        placed = try_place(pts[k] + n * (setback + depth / 2), t, along_len * 0.7, depth)
+                    if placed and rng.random() < 0.6:
+                        d0 = pts[k] + n * (r.half_width - 1) + t * along_len * 0.3
+                        driveways.append(np.stack([d0, d0 + n * (setback - r.half_width + 2)]))
+                k += step
+    count = int(rng.poisson(style.buildings_per_mpx * size * size / 1e6 * 0.3))
+    along = np.array([math.cos(world.angle), math.sin(world.angle)])
+    for _ in range(count * 3):
+        c = rng.uniform(0, size, 2)
+        t = along if rng.random() < 0.5 else np.array([-along[1], along[0]])
+        if try_place(c, t, rng.uniform(50, 190), rng.uniform(45, 130)):
+            count -= 1
+            if count <= 0:
+                break
+    for d in driveways:
+        _line(label, d, SIDEWALK, 14)
     return roofs
 
 

@@ -141,7 +141,7 @@ def connector_curve(p0: np.ndarray, d0: np.ndarray, p1: np.ndarray, d1: np.ndarr
 def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarray, list[Road]]:
     """Junctions on a jittered rotated grid and the roads between them (not yet trimmed)."""
     angle = rng.uniform(0, math.pi / 2)
-    sx, sy = rng.uniform(380, 620), rng.uniform(380, 620)
+    sx, sy = rng.uniform(330, 560), rng.uniform(330, 560)
     half = size * 0.6  # the grid overhangs the world so that roads leave it at the border
     nx_, ny_ = int(2 * half / sx) + 2, int(2 * half / sy) + 2
     c, s = math.cos(angle), math.sin(angle)
@@ -150,8 +150,8 @@ def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarra
     index, junctions = {}, []
     for i in range(nx_):
         for j in range(ny_):
-            u = -half + i * sx + rng.normal(0, 12)
-            v = -half + j * sy + rng.normal(0, 12)
+            u = -half + i * sx + rng.normal(0, 6)
+            v = -half + j * sy + rng.normal(0, 6)
             junctions.append([size / 2 + c * u - s * v, size / 2 + s * u + c * v])
             index[i, j] = len(junctions) - 1
     junctions = np.asarray(junctions)
@@ -190,7 +190,7 @@ def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarra
         pa, pb = junctions[a], junctions[b]
         d = pb - pa
         normal = np.array([-d[1], d[0]]) / max(float(np.linalg.norm(d)), 1e-9)
-        bow = rng.normal(0, 0.12) * float(np.linalg.norm(d)) if rng.random() < 0.35 else 0.0
+        bow = rng.normal(0, 0.14) * float(np.linalg.norm(d)) if rng.random() < 0.25 else 0.0
         ctrl = np.stack([pa, pa + d / 3 + bow * normal, pa + 2 * d / 3 + bow * normal, pb])
         centre = evaluate_bezier(ctrl, 160)
         roads.append(Road(a=a, b=b, centre=centre, lanes_ab=n_ab, lanes_ba=n_ba,
