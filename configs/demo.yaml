@@ -1,12 +1,12 @@
 # Demo: trains something sensible in ~10-15 min on a 2-core CPU, from the synthetic stream.
 # A small pretrained CPU backbone (EfficientNet-Lite0, ImageNet weights from its PyPI wheel, no
-# download), 256 px input, a (2, 2, 64, 10) path predictor, one path stage (no PSPNet regressor:
+# download), 128 px input, a (2, 2, 64, 10) path predictor, one path stage (no PSPNet regressor:
 # it would cost most of the CPU budget). Validation on 24 synthetic eval samples.
 #   algt train --config configs/demo.yaml --out runs/demo
 model:
   backbone: efficientnet_lite0
   pretrained: true
-  input_size: 256
+  input_size: 128
   representation: polyline
   points: 20
   hidden_dim: 64
@@ -30,8 +30,8 @@ train:
   amp: none
   threads: 2
   log_every: 10
-  val_every: 200
+  val_every: 100
   ckpt_every: 100
   best_metric: apls
 stages:
-  - {name: paths, steps: 600, losses: {}, freeze_regressor: false}
+  - {name: paths, steps: 300, losses: {}, freeze_regressor: false}

@@ -57,7 +57,7 @@ def test_every_config_builds_and_steps(path, sample_dir):
     assert outputs["pred_points"].shape[1:] == (cfg["model"]["num_queries"], targets[0]["points"].shape[1], 2)
     loss = criterion(outputs, targets)["loss"]
     loss.backward()
-    assert math.isfinite(float(loss))
+    assert math.isfinite(loss.item())
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
 
 
@@ -96,20 +96,20 @@ def test_overfits_a_few_samples_to_high_apls(tmp_path):
 
 
 def test_resume_matches_an_uninterrupted_run(sample_dir, tmp_path):
-    extra = ["data.augment.enabled=true", "model.dropout=0.1", "train.ckpt_every=2",
-             "stages=[{name: regressor, steps: 3, losses: {alpha: 0.0, beta: 0.0}}, "
+    extra = ["data.augment.enabled=true", "model.dropout=0.1", "train.ckpt_every=3", "model.input_size=32",
+             "stages=[{name: regressor, steps: 2, losses: {alpha: 0.0, beta: 0.0}}, "
              "{name: paths, steps: 4, freeze_regressor: true, losses: {mask_weight: 0.0}}]",
              "model.backbone=pspnet-r18"]
     cfg = tiny_cfg(sample_dir, *extra)
     full = fit(cfg, tmp_path / "full", progress=False)
-    fit(cfg, tmp_path / "killed", stop_after=5, progress=False)  # "killed" after step 5, last ckpt at 4
+    fit(cfg, tmp_path / "killed", stop_after=5, progress=False)  # "killed" after step 5, last ckpt at 3
     ckpt = load_checkpoint(tmp_path / "killed" / "checkpoint-last.pt")
-    assert ckpt["step"] == 4
+    assert ckpt["step"] == 3  # mid-way through the second stage
     resumed = fit(cfg, tmp_path / "killed", resume=tmp_path / "killed" / "checkpoint-last.pt", progress=False)
     for (name, a), b in zip(full.state_dict().items(), resumed.state_dict().values()):
         assert torch.equal(a, b), name
     final = load_checkpoint(tmp_path / "killed" / "checkpoint-last.pt")
-    assert final["step"] == 7 and final["config"] == cfg
+    assert final["step"] == 6 and final["config"] == cfg
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_dir, tmp_path, monkeypatch):
