@@ -161,6 +161,9 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     patches -= (patch < -0.55) * np.float32(0.08)
     patches *= (label == ROAD) | (label == PARKING)
     shade += patches
+    road = (label == ROAD).astype(np.uint8)
+    kerb = cv2.dilate(road, np.ones((5, 5), np.uint8)) - road  # the kerb stone: a bright rim
+    shade += kerb * (label != PARKING) * np.float32(0.25)
     img *= shade[..., None]
 
     # ---- markings
@@ -192,7 +195,9 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     m = canopy > 0
     if m.any():
         body = cv2.GaussianBlur(canopy, (0, 0), 4)[m].astype(np.float32) / 255.0
-        tone = (canopy[m].astype(np.float32) / 255.0) * (0.55 + 0.45 * body) * (1 + 0.35 * fine[m] + 0.2 * mid[m])
+        leaves = smooth_noise(rng, shape, 3)[m]  # leaf clumps
+        tone = (canopy[m].astype(np.float32) / 255.0) * (0.5 + 0.5 * body) * (1 + 0.3 * leaves + 0.15 * fine[m]
+                                                                              + 0.15 * mid[m])
         img[m] = np.array(style.tree, np.float32) * (0.6 + 0.8 * tone[:, None])
 
     # ---- camera: tint, haze, blur, noise
@@ -405,7 +410,7 @@ def _place_trees(world: World, style: Style, rng, label, canopy, tree_shadow, su
             off = r.half_width + verge_w[id(r)] * 0.5 + (side_w[id(r)] if verge_w[id(r)] == 0 else 0)
             for p, n in zip(pts, normal):
                 if rng.random() < style.street_trees:
-                    trees.append((p + sign * n * (off + rng.normal(0, 3)), rng.uniform(12, 26)))
+                    trees.append((p + sign * n * (off + rng.normal(0, 3)), rng.uniform(10, 22)))
     n_free = int(rng.poisson(style.trees_per_mpx * size * size / 1e6))
     clusters = rng.uniform(0, size, (max(1, n_free // 8), 2))
     for _ in range(n_free):

@@ -102,7 +102,7 @@ def test_bad_split_is_a_clear_error():
         next(generate_samples(1, 0, "validation"))
 
 
-def test_stream_readers_draw_different_worlds(monkeypatch, samples):
+def test_stream_position_counts_ranks_and_workers(monkeypatch):
     import torch
 
     from algt.data.synthetic import stream
@@ -111,11 +111,24 @@ def test_stream_readers_draw_different_worlds(monkeypatch, samples):
         def __init__(self, i, n):
             self.id, self.num_workers = i, n
 
-    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: Info(1, 2))
-    assert stream._stream_position() == (1, 2)
-    first = next(iter(SyntheticStream(SEED, split="eval")))
-    assert first.sample_id.split("_")[2].endswith("00001")  # world 1 of the eval split
-    assert first.graph.number_of_nodes() >= 10
-    assert not np.array_equal(first.rgb_context, samples[0].rgb_context)
-    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: Info(0, 2))
-    assert stream._stream_position() == (0, 2)
+    assert stream._stream_position() == (0, 1)
+    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: Info(1, 3))
+    assert stream._stream_position() == (1, 3)
+    monkeypatch.setattr(stream.dist, "is_initialized", lambda: True)
+    monkeypatch.setattr(stream.dist, "get_rank", lambda: 1)
+    monkeypatch.setattr(stream.dist, "get_world_size", lambda: 2)
+    assert stream._stream_position() == (4, 6)  # rank 1 x 3 workers + worker 1
+
+
+def test_stream_through_a_dataloader_with_two_workers():
+    import torch
+
+    loader = torch.utils.data.DataLoader(SyntheticStream(SEED + 2, split="eval"), batch_size=None,
+                                         num_workers=2, collate_fn=lambda s: s)
+    it = iter(loader)
+    a, b = next(it), next(it)  # round-robin: one sample from each worker
+    del it
+    assert {a.sample_id.split("_")[2][-5:], b.sample_id.split("_")[2][-5:]} == {"00000", "00001"}
+    assert not np.array_equal(a.rgb_context, b.rgb_context)
+    for s in (a, b):
+        assert s.graph.number_of_nodes() >= 10 and s.rgb_context.shape == (512, 512, 3)

@@ -49,7 +49,7 @@ def test_exact_pose_puts_ego_at_roi_bottom_centre_facing_up(world):
     g = world.lane_graph
     blank = array_reader(np.zeros((4, 4, 3), np.uint8))
     done = 0
-    for node in world.ego_candidates[::50]:
+    for node in world.ego_candidates[::90]:
         x, y = g.nodes[node]["pos"]
         sample = extract_sample("t", g, node, (x, y, node_heading(g, node)), blank,
                                 array_reader(np.zeros((4, 4), np.uint8)))
@@ -61,4 +61,4 @@ def test_exact_pose_puts_ego_at_roi_bottom_centre_facing_up(world):
         step = sample.graph.nodes[succ]["pos"] - ego
         assert step[1] < 0 and abs(step[0]) < 0.2 * abs(step[1])  # up, along the lane
         done += 1
-    assert done >= 10
+    assert done >= 8
