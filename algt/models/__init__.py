@@ -38,6 +38,15 @@ a weight of 0 skips its term (stages: masks only = alpha = beta = 0; paths only 
 ``representation``, which must be the model's: ``build_postprocess({**cfg["postprocess"],
 "representation": cfg["model"]["representation"]})``.
 
+Model contract (``algt.models.algt``): ``model(images)`` with images (B, 3, H, W) float RGB in [0, 1]
+(the 512x512 context crops; resized to input_size and ImageNet-normalised inside) returns
+``pred_logits`` (B, Q), ``pred_points`` (B, Q, n_cp, 2) in [0, 1] of the ROI (x/256, y/256) and, when
+``model.has_regressor``, ``context_mask``/``ego_mask`` logits (B, 1, s, s) over the context crop
+(s = input_size or H). ``model.forward_masks(images)`` runs only the regressor;
+``model.set_regressor_trainable(False)`` freezes it (no grads, eval-mode BatchNorm under train()).
+``criterion(outputs, targets)`` returns ``loss`` plus the computed terms; ``postprocess(outputs)``
+returns per image ``points`` (Q, m, 2) ROI px, ``scores`` (Q,), ``graph`` (DiGraph, pos in ROI px).
+
 Targets (built by the engine): a list of B dicts with ``points`` float (K_i, n_cp, 2) in [0, 1] (GT
 maximal paths via ``algt.graph.curves.encode_path`` then ``to_normalised``; K_i may be 0),
 optional ``sdf_context``, ``sdf_ego_context`` float (H, W) in [0, 1]. n_cp =

@@ -37,6 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from algt.graph import CONTEXT_SIZE
 from algt.models.efficientnet_lite import EfficientNetLite0
 from algt.models.pspnet import EgoLaneRegressor
 from algt.models.resnet import resnet_trunk
@@ -219,7 +220,7 @@ def build(cfg: dict) -> Backbone:
     name = cfg["backbone"]
     options = {"pretrained": cfg["pretrained"], "weights_path": cfg["weights_path"]}
     if name == "vit_b_16":
-        options["image_size"] = cfg["input_size"] or 512
+        options["image_size"] = cfg["input_size"] or CONTEXT_SIZE
     for key in ("encoder", "output_stride", "fusion_dim"):
         if cfg.get(key) is not None:
             options[key] = cfg[key]
