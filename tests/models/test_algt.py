@@ -88,20 +88,24 @@ def test_postprocess_gives_graphs_in_roi_pixels():
 
 
 def test_tiny_model_fits_one_sample():
-    """A few optimiser steps on one fixed sample: the loss falls and the matched path moves toward the GT."""
+    """The path predictor fits one fixed sample in 50 steps: the matched path lands on the GT."""
     torch.manual_seed(0)
     model = build_model({**TINY, "backbone": "resnet18", "feature_size": None, "input_size": 32})
     gt_px = np.array([[128.0, 255.0], [128.0, 150.0], [180.0, 60.0]])
     target = {"points": torch.tensor(to_normalised(encode_path(gt_px, "polyline", 20)), dtype=torch.float32)[None]}
+    model.backbone.requires_grad_(False)  # the path predictor alone must fit; keeps the test fast
     criterion = build_criterion()
-    optimiser = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    optimiser = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=3e-3)
     images = torch.rand(2, 3, 32, 32)
     losses = []
-    for _ in range(25):
+    for _ in range(50):
         out = model(images)
         loss = criterion(out, [target, target])["loss"]
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
         losses.append(float(loss.detach()))
-    assert losses[-1] < 0.5 * losses[0]
+    assert losses[-1] < 0.1 * losses[0]
+    matched = criterion.matcher(out, [target, target])[0][0]
+    error_px = (out["pred_points"][0, matched[0]] - target["points"][0]).norm(dim=-1).mean() * 256
+    assert error_px < 10.0  # pixels of the 256 px ROI; the untrained model is ~60 px off
