@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import cv2
-import networkx as nx
 import numpy as np
 
 from algt.data.sample import SDF_LINE_PX
@@ -109,6 +108,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     side_w = {id(r): rng.uniform(9, 16) for r in world.roads}
     for r in world.roads:
         _band(label, r.centre, r.half_width + verge_w[id(r)] + side_w[id(r)], SIDEWALK)
+        if "right" in r.pockets:
+            _band(label, r.pockets["right"].points[2:], r.lane_width / 2 + side_w[id(r)] + 2, SIDEWALK)
     for lot in world.parking:
         grown = lot.mean(0) + (lot - lot.mean(0)) * 1.08
         _poly(label, grown, SIDEWALK)
@@ -119,12 +120,14 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
         _poly(label, lot, PARKING)
     for r in world.roads:
         _band(label, r.centre, r.half_width, ROAD)
+        if "right" in r.pockets:  # the widened road along a right-turn pocket
+            _band(label, r.pockets["right"].points[1:], r.lane_width / 2 + 1, ROAD)
     _fill_junctions(world, label)
     islands = []
     for r in world.roads:
         if r.median > 0 and r.base is not None and len(r.base) > 2:
             length = float(arc_length(r.base)[-1])
-            end = length - (len(r.pocket.points) * 13.3 + 25 if r.pocket is not None else 10)
+            end = length - (len(r.pockets["left"].points) * 13.3 + 25 if "left" in r.pockets else 10)
             if end > 40:
                 island = _cut(r.base, 10, end)
                 islands.append(island)
@@ -227,6 +230,11 @@ def _fill_junctions(world: World, label: np.ndarray) -> None:
             k = min(max(k, 0), len(s) - 1)
             p, n = r.centre[k], normal[k]
             ends.setdefault(j, []).extend([p + n * r.half_width, p - n * r.half_width])
+        for pocket in r.pockets.values():
+            d = pocket.points[-1] - pocket.points[-2]
+            n = np.array([-d[1], d[0]]) / max(float(np.linalg.norm(d)), 1e-9)
+            ends.setdefault(r.b, []).extend([pocket.points[-1] + n * r.lane_width / 2,
+                                             pocket.points[-1] - n * r.lane_width / 2])
     for j, pts in ends.items():
         if len(pts) >= 6:  # three roads or more
             hull = cv2.convexHull(np.asarray(pts, np.float32)).reshape(-1, 2)
@@ -261,6 +269,9 @@ def _paint_markings(world: World, rng, white, yellow, islands) -> None:
         if r.avenue and rng.random() < 0.8:
             for sign in (1, -1):
                 _line(white, base + sign * normal * (hw - 3.5), 255, 2)
+        for side, pocket in r.pockets.items():
+            parent = r.lanes["ab"][0 if side == "left" else -1].points[-len(pocket.points):]
+            _line(white, ((pocket.points + parent) / 2)[3:], 255, 2)
         if r.crosswalks:
             s = arc_length(r.centre)
             for j, at, sign in ((r.a, r.trim[0] - 12, 1), (r.b, s[-1] - r.trim[1] + 12, -1)):
@@ -395,8 +406,10 @@ def _place_buildings(world: World, style: Style, rng, label, shadow, sun_dir, ve
             count -= 1
             if count <= 0:
                 break
+    drive = np.zeros_like(label)
     for d in driveways:
-        _line(label, d, SIDEWALK, 14)
+        _line(drive, d, 1, 14)
+    label[(drive > 0) & (label != ROAD) & (label != PARKING)] = SIDEWALK  # never over lanes
     return roofs
 
 

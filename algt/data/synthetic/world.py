@@ -5,7 +5,8 @@ direction, sometimes a median) or *streets* (1-2 lanes, sometimes one-way). Some
 dropped, which leaves T-junctions and bends; some roads bow into curves of varied radius. Lanes
 are offsets of the road centre line (right-hand traffic), trimmed back from each junction and
 joined across it by smooth cubic connector lanes (left / straight / right by US rules). Some roads
-open a left-turn pocket before a junction (a lane split). Lane centre lines are resampled to about
+open a turn pocket before a junction (a lane split): a left-turn lane into the median or a
+right-turn lane that widens the road. Lane centre lines are resampled to about
 13.3 px (2 m) node spacing, like the UrbanLaneGraph annotations.
 
 Everything here is geometry: :mod:`algt.data.synthetic.render` paints it.
@@ -51,7 +52,7 @@ class Road:
     # filled by build_world: lanes[direction][i], direction "ab" / "ba", i = 0 innermost
     lanes: dict[str, list[Lane]] = field(default_factory=dict)
     trim: tuple[float, float] = (0.0, 0.0)  # setback at a and b (px of arc length)
-    pocket: Lane | None = None  # left-turn pocket lane (direction ab), if any
+    pockets: dict[str, Lane] = field(default_factory=dict)  # "left" / "right" turn lanes at the b end (ab)
 
     base: np.ndarray | None = None  # (K, 2) centre line between the two setbacks
 
@@ -90,7 +91,7 @@ class World:
 
     def lanes(self) -> list[Lane]:
         out = [lane for r in self.roads for d in ("ab", "ba") for lane in r.lanes.get(d, [])]
-        out += [r.pocket for r in self.roads if r.pocket is not None]
+        out += [p for r in self.roads for p in r.pockets.values()]
         return out + self.connectors
 
 
@@ -199,7 +200,7 @@ def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarra
     return angle, junctions, roads
 
 
-def _setbacks(junctions: np.ndarray, roads: list[Road]) -> None:
+def _setbacks(roads: list[Road]) -> None:
     """Trim each road back from its junctions far enough for the connector lanes."""
     incident: dict[int, list[Road]] = {}
     for r in roads:
@@ -236,23 +237,27 @@ def _make_lanes(road: Road) -> None:
         road.lanes[direction] = lanes
 
 
-def _add_pocket(road: Road, rng: np.random.Generator) -> None:
-    """Left-turn pocket at the b end of an a->b lane set: splits off the innermost lane."""
+def _add_pockets(road: Road, rng: np.random.Generator) -> None:
+    """Turn pockets at the b end of the a->b lanes: a left one splits off the innermost lane into
+    the median, a right one splits off the outermost lane and widens the road by a lane."""
     lanes = road.lanes.get("ab") or []
-    if not lanes or road.lanes_ba == 0 or road.median < 20.0:
+    if not lanes:
         return
-    inner = lanes[0]
-    pts = inner.points
-    n = len(pts)
-    start = n - int(rng.integers(8, 12))
-    if start < 3:
-        return
-    base = pts[start - 1:]
-    normal = _normals(base)
-    shift = -0.95 * road.median * np.clip(np.linspace(-0.25, 1.6, len(base)), 0, 1)[:, None]
-    pocket = base + shift * normal
-    pocket[0] = pts[start - 1]
-    road.pocket = Lane(points=pocket, kind="pocket")
+    if road.lanes_ba > 0 and road.median >= 20.0 and rng.random() < 0.6:
+        road.pockets["left"] = _pocket(lanes[0].points, -0.95 * road.median, rng)
+    if road.lanes_ab >= 2 and rng.random() < 0.3:
+        road.pockets["right"] = _pocket(lanes[-1].points, road.lane_width, rng)
+
+
+def _pocket(parent: np.ndarray, shift_px: float, rng: np.random.Generator) -> Lane:
+    """Lane that leaves ``parent`` (L, 2) 8-11 nodes before its end, drifting ``shift_px`` sideways
+    (+ = right of the driving direction) within about three nodes."""
+    start = max(len(parent) - int(rng.integers(8, 12)), 1)
+    base = parent[start - 1:]
+    shift = shift_px * np.clip(np.linspace(-0.25, 1.6, len(base)), 0, 1)[:, None]
+    points = base + shift * _normals(base)
+    points[0] = parent[start - 1]
+    return Lane(points=points, kind="pocket")
 
 
 def _turn_type(delta: float, degree: int) -> str | None:
@@ -263,7 +268,7 @@ def _turn_type(delta: float, degree: int) -> str | None:
     return "right" if delta > 0 else "left"
 
 
-def _connect_junction(j: int, roads: list[Road], incident: list[Road]) -> list[tuple[Lane, Lane]]:
+def _connect_junction(j: int, incident: list[Road]) -> list[tuple[Lane, Lane]]:
     """Pairs (incoming lane, outgoing lane) joined across junction ``j``."""
     def incoming(r: Road) -> list[Lane]:
         return r.lanes.get("ab" if r.b == j else "ba", [])
@@ -276,7 +281,7 @@ def _connect_junction(j: int, roads: list[Road], incident: list[Road]) -> list[t
         lanes_in = incoming(r_in)
         if not lanes_in:
             continue
-        pocket = r_in.pocket if (r_in.pocket is not None and r_in.b == j) else None
+        pockets = r_in.pockets if r_in.b == j else {}
         h_in = _heading(_end_direction(lanes_in[0].points, at_end=True))
         options: dict[str, tuple[Road, list[Lane]]] = {}
         for r_out in incident:
@@ -297,9 +302,9 @@ def _connect_junction(j: int, roads: list[Road], incident: list[Road]) -> list[t
             for k in range(n, len(out)):  # lane added after the junction: a split of the outermost
                 pairs.append((lanes_in[-1], out[k]))
         if "right" in options:
-            pairs.append((lanes_in[-1], options["right"][1][-1]))
+            pairs.append((pockets.get("right", lanes_in[-1]), options["right"][1][-1]))
         if "left" in options:
-            pairs.append((pocket if pocket is not None else lanes_in[0], options["left"][1][0]))
+            pairs.append((pockets.get("left", lanes_in[0]), options["left"][1][0]))
         connected = {id(a) for a, _ in pairs}
         for i, lane in enumerate(lanes_in):  # T stem: unconnected inner lanes left, outer right
             if id(lane) in connected or not options:
@@ -314,14 +319,13 @@ def _connect_junction(j: int, roads: list[Road], incident: list[Road]) -> list[t
 def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
     """Sample one world's geometry and lane graph."""
     angle, junctions, roads = _road_network(rng, size)
-    _setbacks(junctions, roads)
+    _setbacks(roads)
     incident: dict[int, list[Road]] = {}
     for r in roads:
         incident.setdefault(r.a, []).append(r)
         incident.setdefault(r.b, []).append(r)
         _make_lanes(r)
-        if rng.random() < 0.6:
-            _add_pocket(r, rng)
+        _add_pockets(r, rng)
 
     graph = nx.DiGraph()
     counter = iter(range(10 ** 9))
@@ -339,21 +343,21 @@ def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
         for lanes in r.lanes.values():
             for lane in lanes:
                 add_lane_nodes(lane)
-        if r.pocket is not None:
-            inner = r.lanes["ab"][0]
-            # The pocket's first point is the inner lane node it splits from.
-            r.pocket.nodes = [inner.nodes[len(inner.points) - len(r.pocket.points)]]
-            for p in r.pocket.points[1:]:
+        for side, pocket in r.pockets.items():
+            parent = r.lanes["ab"][0 if side == "left" else -1]
+            # The pocket's first point is the parent lane node it splits from.
+            pocket.nodes = [parent.nodes[len(parent.points) - len(pocket.points)]]
+            for p in pocket.points[1:]:
                 n = next(counter)
                 graph.add_node(n, pos=np.asarray(p, dtype=np.float64))
-                r.pocket.nodes.append(n)
-            graph.add_edges_from(zip(r.pocket.nodes[:-1], r.pocket.nodes[1:]))
+                pocket.nodes.append(n)
+            graph.add_edges_from(zip(pocket.nodes[:-1], pocket.nodes[1:]))
 
     connectors = []
     for j, inc in incident.items():
         if len(inc) < 2:
             continue
-        for lane_in, lane_out in _connect_junction(j, roads, inc):
+        for lane_in, lane_out in _connect_junction(j, inc):
             p0, p1 = lane_in.points[-1], lane_out.points[0]
             curve = connector_curve(p0, _end_direction(lane_in.points, True), p1,
                                     _end_direction(lane_out.points, False))
@@ -371,8 +375,8 @@ def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
             lanes_in = r.lanes.get("ab" if r.b == j else "ba", [])
             for lane in lanes_in:
                 stop_lines.append((lane.points[-1], _end_direction(lane.points, True), r.lane_width))
-            if r.pocket is not None and r.b == j:
-                stop_lines.append((r.pocket.points[-1], _end_direction(r.pocket.points, True), r.lane_width))
+            for pocket in (r.pockets.values() if r.b == j else ()):
+                stop_lines.append((pocket.points[-1], _end_direction(pocket.points, True), r.lane_width))
 
     parking = _parking_lots(rng, roads, size)
     lo, hi = EGO_MARGIN_PX, size - EGO_MARGIN_PX
