@@ -216,7 +216,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
 def _apply_shadow(img: np.ndarray, mask: np.ndarray, strength: float) -> None:
     if mask.any():
         soft = cv2.GaussianBlur(mask, (0, 0), 1.5).astype(np.float32) * np.float32(strength / 255.0)
-        img *= (1 - soft)[..., None]
+        # skylight: shadows keep more blue than red
+        img *= 1 - soft[..., None] * np.array([1.0, 0.94, 0.82], np.float32)
 
 
 def _fill_junctions(world: World, label: np.ndarray) -> None:
@@ -430,10 +431,17 @@ def _place_trees(world: World, style: Style, rng, label, canopy, tree_shadow, su
         c = clusters[rng.integers(len(clusters))] + rng.normal(0, 60, 2)
         xi, yi = int(c[0]), int(c[1])
         if 0 <= xi < size and 0 <= yi < size and label[yi, xi] in (GROUND, VERGE):
-            trees.append((c, rng.uniform(12, 34)))
+            trees.append((c, rng.uniform(12, 24) if rng.random() < 0.7 else rng.uniform(24, 48)))
+    for r in world.roads:  # utility poles: invisible from above, but their long thin shadows are not
+        if rng.random() < 0.4:
+            pts = _densify(r.centre, rng.uniform(120, 200))
+            sign = 1 if rng.random() < 0.5 else -1
+            for p, n in zip(pts, _normals(pts)):
+                foot = p + sign * n * (r.half_width + verge_w[id(r)] + 3)
+                _line(tree_shadow, np.stack([foot, foot + sun_dir * rng.uniform(60, 140)]), 255, 2)
     for c, radius in trees:
-        tone = int(rng.uniform(150, 255))
-        blobs = [(c + rng.normal(0, radius * 0.3, 2), radius * rng.uniform(0.6, 0.9)) for _ in range(4)]
+        tone = int(rng.uniform(130, 255))
+        blobs = [(c + rng.normal(0, radius * 0.35, 2), radius * rng.uniform(0.5, 0.9)) for _ in range(6)]
         for b, rad in blobs:
             s = b + sun_dir * radius * 1.1
             cv2.circle(tree_shadow, tuple(int(v) for v in np.round(s * 16)), int(rad * 16), 255, -1, cv2.LINE_8, SHIFT)

@@ -71,7 +71,7 @@ def test_graph_lies_on_rendered_lanes(samples):
         assert (s.sdf_ego_context[rows, cols] >= 200).all()
         assert (s.sdf_context[rows, cols] >= 200).all()
         # the painted road surface is under the lanes (the image agrees with the graph)
-        assert np.mean(s.drivable[rows, cols] == 128) > 0.9
+        assert np.mean(s.drivable[rows, cols] == 128) >= 0.98
         # and lane pixels look like road: asphalt is greyer than the image average off-road
         road = s.rgb_context[s.drivable == 128].astype(float)
         assert road.std(axis=1).mean() < 25
