@@ -109,6 +109,7 @@ def test_interrupted_run_resumes_to_the_same_bytes_and_workers_do_not_change_the
         (resumed / f"{sid}-graph.gpickle").unlink()
         (resumed / f"{sid}-drivable.png").unlink()
     (resumed / "annotations.pickle").unlink()
+    (resumed / f".{ids[0]}-rgb.png.k1ll3d.tmp").write_bytes(b"half a png")  # a write cut by the kill
     stats = prepare_city(city["root"], resumed, city["city"], "eval", seed=3, max_samples=CAP, workers=2,
                          cache_dir=out.parent / (out.name + "-cache"))
     assert stats.existing == len(ids) - len(ids[::3]) and stats.written == len(ids[::3])

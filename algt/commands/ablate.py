@@ -1,0 +1,79 @@
+"""``algt ablate``: the method's ablation table at demo scale on the synthetic dataset."""
+
+from __future__ import annotations
+
+HELP = "rerun the demo-scale training per representation (and backbone): an ablation table"
+DESCRIPTION = """\
+Trains the demo configuration once per variant on the same synthetic train split, scores each
+on the same eval split with the official metrics, and writes ablation.md (rows = variants, in
+the layout of the method's ablation table), ablation.json and one run directory per variant.
+
+Variants: polyline-20 and Bezier-10 with the demo backbone; with --backbones also the other
+backbones that fit a CPU (BACKBONE_VARIANTS below).
+
+examples:
+  algt ablate --out runs/ablation            # polyline vs Bezier, ~2x the demo's time
+  algt ablate --out runs/ablation --quick    # a few minutes
+  algt ablate --out runs/ablation --backbones
+"""
+
+REPRESENTATION_VARIANTS = {
+    "polyline-20": ["model.representation=polyline", "model.points=20"],
+    "bezier-10": ["model.representation=bezier", "model.points=10"],
+}
+# Backbones small enough for a CPU run at demo scale (the paper's resnet50 / vit_b_16 /
+# pspnet+resnet50 are in configs/paper/ for GPUs).
+BACKBONE_VARIANTS = {
+    "resnet18": ["model.backbone=resnet18", "model.pretrained=false"],
+    "efficientnet_lite0": ["model.backbone=efficientnet_lite0", "model.pretrained=true"],
+    "pspnet-r18": ["model.backbone=pspnet-r18", "model.pretrained=false", "model.output_stride=32"],
+}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--out", default="runs/ablation", help="output directory (default runs/ablation)")
+    parser.add_argument("--quick", action="store_true", help="the quick demo scale")
+    parser.add_argument("--backbones", action="store_true", help="also vary the backbone (polyline-20)")
+    parser.add_argument("--config", default=None, help="training config (default: the demo's)")
+    parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every variant")
+
+
+def run(args) -> int:
+    import json
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from algt.commands.demo import PLANS, configs_dir, generate_data, train_and_evaluate
+    from algt.config import load_config
+    from algt.report import METRIC_LABELS
+
+    console = Console()
+    plan = PLANS["quick" if args.quick else "full"]
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config = args.config or str(configs_dir() / plan["config"])
+    train_dir, eval_dir = generate_data(out_dir / "data", plan["train_samples"], plan["eval_samples"],
+                                        args.workers, console)
+    variants = dict(REPRESENTATION_VARIANTS)
+    if args.backbones:
+        variants.update({f"polyline-20, {k}": REPRESENTATION_VARIANTS["polyline-20"] + v
+                         for k, v in BACKBONE_VARIANTS.items()})
+    results = {}
+    for name, overrides in variants.items():
+        console.rule(f"variant {name}")
+        cfg = load_config(config, list(args.overrides) + overrides)
+        run_dir = out_dir / name.replace(", ", "_")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        results[name] = train_and_evaluate(cfg, run_dir, train_dir, eval_dir, console, args.workers)["result"].overall
+        (out_dir / "ablation.json").write_text(json.dumps(results, indent=1))
+    rows = ["| variant | " + " | ".join(METRIC_LABELS.values()) + " |", "|---|" + "---:|" * len(METRIC_LABELS)]
+    for name, m in results.items():
+        rows.append(f"| {name} | " + " | ".join(f"{m[k]:.3f}" for k in METRIC_LABELS) + " |")
+    (out_dir / "ablation.md").write_text("# algt ablation (synthetic eval split)\n\n" + "\n".join(rows) + "\n")
+    console.print("\n".join(rows))
+    if {"polyline-20", "bezier-10"} <= set(results):
+        better = [METRIC_LABELS[k] for k in METRIC_LABELS if results["polyline-20"][k] > results["bezier-10"][k]]
+        console.print(f"polyline-20 beats Bezier-10 on {len(better)}/{len(METRIC_LABELS)} metrics: {', '.join(better)}")
+    return 0

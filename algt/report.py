@@ -1,0 +1,143 @@
+"""Reports of a run: metric tables (markdown), learning curves and qualitative grids (PNG)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import networkx as nx
+import numpy as np
+
+from algt.graph import CONTEXT_SIZE, ROI_SIZE
+
+__all__ = ["METRIC_LABELS", "metrics_table", "plot_learning_curve", "qualitative_grid"]
+
+# Every metric under its true name (the benchmark's example script prints TOPO precision as
+# "GEO Precision"; we do not).
+METRIC_LABELS = {
+    "topo_precision": "TOPO precision",
+    "topo_recall": "TOPO recall",
+    "geo_precision": "GEO precision",
+    "geo_recall": "GEO recall",
+    "apls": "APLS",
+    "sda@20": "SDA@20",
+    "sda@50": "SDA@50",
+    "iou": "Graph IoU",
+}
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    return f"{value:.3f}"
+
+
+def metrics_table(columns: Mapping[str, Mapping[str, float]], first: str = "metric") -> str:
+    """Markdown table: one row per metric, one column per entry of ``columns`` (name -> metrics)."""
+    names = list(columns)
+    lines = [f"| {first} | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    for key, label in METRIC_LABELS.items():
+        lines.append(f"| {label} | " + " | ".join(_fmt(columns[n].get(key)) for n in names) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_learning_curve(metrics_jsonl: str | os.PathLike, out_png: str | os.PathLike) -> None:
+    """Training losses per step (log scale) and, where logged, validation metrics."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    train: dict[str, list[tuple[int, float]]] = {}
+    val: dict[str, list[tuple[int, float]]] = {}
+    for line in Path(metrics_jsonl).read_text().splitlines():
+        rec = json.loads(line)
+        target = {"train": train, "val": val}.get(rec.get("kind"))
+        if target is None:
+            continue
+        for k, v in rec.items():
+            if k in ("kind", "step", "stage", "lr") or not isinstance(v, (int, float)) or not math.isfinite(v):
+                continue
+            if rec["kind"] == "val" and k not in METRIC_LABELS:
+                continue
+            target.setdefault(k, []).append((rec["step"], float(v)))
+    fig, axes = plt.subplots(1, 2 if val else 1, figsize=(11 if val else 6, 4), dpi=100, squeeze=False)
+    ax = axes[0, 0]
+    for k, pts in sorted(train.items()):
+        if not k.startswith("loss"):
+            continue
+        steps, values = zip(*pts)
+        ax.plot(steps, values, label=k, lw=1.5 if k == "loss" else 1.0)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_title("training losses")
+    ax.legend(fontsize=8)
+    if val:
+        ax = axes[0, 1]
+        for k, pts in val.items():
+            steps, values = zip(*pts)
+            ax.plot(steps, values, "o-", label=METRIC_LABELS[k])
+        ax.set_xlabel("step")
+        ax.set_ylim(0, 1)
+        ax.set_title("validation (official metrics)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    plt.close(fig)
+
+
+def _draw_graph(ax, graph: nx.DiGraph, colour: str, offset: float) -> None:
+    for u, v in graph.edges:
+        if u == v:
+            continue
+        p = np.asarray(graph.nodes[u]["pos"])[:2] + offset
+        q = np.asarray(graph.nodes[v]["pos"])[:2] + offset
+        ax.plot([p[0], q[0]], [p[1], q[1]], "-", color=colour, lw=1.6)
+    if graph.number_of_nodes():
+        xy = np.array([np.asarray(p)[:2] for _, p in graph.nodes(data="pos")]) + offset
+        ax.scatter(xy[:, 0], xy[:, 1], s=5, c=colour, zorder=3)
+
+
+def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title: str = "") -> None:
+    """Grid in the style of the method's figure: one column per sample; rows = ground truth,
+    aggregated prediction, raw proposals (opacity = score). Each item has ``rgb_context``
+    (512, 512, 3), ``gt`` and ``graph`` (DiGraphs in ROI px), ``proposals`` [(L, 2) ROI px],
+    ``scores`` and optionally ``label``. Panels show the context with the ROI outlined and the
+    region outside it darkened."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from algt.viz import darken_context
+
+    o = (CONTEXT_SIZE - ROI_SIZE) // 2
+    cols = len(items)
+    fig, axes = plt.subplots(3, cols, figsize=(2.6 * cols, 8.0), dpi=100, squeeze=False)
+    for c, item in enumerate(items):
+        image = darken_context(np.asarray(item["rgb_context"]))
+        for r, name in enumerate(("ground truth", "prediction", "proposals")):
+            ax = axes[r, c]
+            ax.imshow(image)
+            ax.set_xlim(o - 64, o + ROI_SIZE + 64)
+            ax.set_ylim(o + ROI_SIZE + 64, o - 64)
+            ax.add_patch(matplotlib.patches.Rectangle((o, o), ROI_SIZE, ROI_SIZE, fill=False, ec="white", lw=0.6))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c == 0:
+                ax.set_ylabel(name, fontsize=10)
+        _draw_graph(axes[0, c], item["gt"], "lime", o)
+        _draw_graph(axes[1, c], item["graph"], "deepskyblue", o)
+        for pts, score in zip(item["proposals"], item["scores"]):
+            pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2) + o
+            axes[2, c].plot(pts[:, 0], pts[:, 1], "-", color="orange", lw=1.8, alpha=float(np.clip(score, 0, 1)))
+        if item.get("label"):
+            axes[0, c].set_title(item["label"], fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    plt.close(fig)
