@@ -168,7 +168,6 @@ def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarra
 
     line_style = {}
     roads: list[Road] = []
-    degree = np.zeros(len(junctions), int)
     candidates = []
     for i in range(nx_):
         for j in range(ny_):
@@ -176,12 +175,7 @@ def _road_network(rng: np.random.Generator, size: int) -> tuple[float, np.ndarra
                 candidates.append((index[i, j], index[i + 1, j], ("row", j), row_avenue[j]))
             if j + 1 < ny_:
                 candidates.append((index[i, j], index[i, j + 1], ("col", i), col_avenue[i]))
-    keep = []
-    for a, b, line, avenue in candidates:
-        drop = (not avenue) and rng.random() < 0.18
-        keep.append(not drop)
-        degree[a] += not drop
-        degree[b] += not drop
+    keep = [avenue or rng.random() >= 0.18 for _, _, _, avenue in candidates]  # drops: T-junctions, bends
     for (a, b, line, avenue), kept in zip(candidates, keep):
         if not kept:
             continue
