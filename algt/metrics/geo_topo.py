@@ -240,17 +240,19 @@ def greedy_match(a: np.ndarray, b: np.ndarray, num_a: int, num_b: int) -> np.nda
     return np.sort(np.concatenate(accepted))
 
 
-def _tie_sensitive(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.ndarray,
-                   num_a: int, num_b: int, check_b: bool) -> bool:
-    """Could another order of equal-distance pairs change the greedy result?
+def _first_conflict(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.ndarray,
+                    num_a: int, num_b: int, check_b: bool) -> tuple[int, int] | None:
+    """The first group of equal-distance pairs whose order can matter, as ``(start, end)``.
 
-    Pairs are in priority order (``r`` ascending). A pair is *live* when neither end was taken
-    before its group of equal ``r``. If the live pairs of every group are disjoint (on side ``a``,
-    and on side ``b`` when ``check_b``), every order of each group gives the same matching.
+    Pairs are in priority order (``r`` ascending) and ``accepted`` is the greedy result of that
+    order. A pair is *live* when neither end was taken before its group of equal ``r``. While the
+    live pairs of a group are disjoint (on side ``a``, and on side ``b`` when ``check_b``), every
+    order of the group accepts exactly them, so the greedy state agrees with any other tie order
+    up to the first group where two live pairs share a point.
     """
     m = len(a)
     if m < 2:
-        return False
+        return None
     taken_a = np.full(num_a, m)
     taken_a[a[accepted]] = accepted
     taken_b = np.full(num_b, m)
@@ -259,17 +261,99 @@ def _tie_sensitive(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.nda
     new_group[0] = True
     new_group[1:] = r[1:] != r[:-1]
     group = np.cumsum(new_group) - 1
-    group_start = np.flatnonzero(new_group)[group]
+    starts = np.flatnonzero(new_group)
+    group_start = starts[group]
     live = (taken_a[a] >= group_start) & (taken_b[b] >= group_start)
-    sizes = np.bincount(group[live], minlength=group[-1] + 1)
-    if not np.any(sizes > 1):
-        return False
     g = group[live]
+    if len(g) < 2 or not np.any(g[1:] == g[:-1]):
+        return None
+    first = None
     for side, n_side in ((a[live], num_a), (b[live], num_b)) if check_b else ((a[live], num_a),):
         code = np.sort(g * n_side + side)
-        if np.any(code[1:] == code[:-1]):
-            return True
-    return False
+        dup = np.flatnonzero(code[1:] == code[:-1])
+        if len(dup):
+            k = int(code[dup[0]] // n_side)
+            first = k if first is None else min(first, k)
+    if first is None:
+        return None
+    stop = starts[first + 1] if first + 1 < len(starts) else m
+    return int(starts[first]), int(stop)
+
+
+def _maximal_matchings(a: list[int], b: list[int], limit: int) -> list[list[int]] | None:
+    """Every maximal one-to-one subset (indices) of the pairs ``(a[k], b[k])``; None if > limit.
+
+    These are exactly the outcomes of the greedy pass over the pairs in all possible orders (a
+    superset of the outcomes of the orders the reference can produce).
+    """
+    k = len(a)
+    out: list[list[int]] = []
+
+    def clash(x, y):
+        return a[x] == a[y] or b[x] == b[y]
+
+    def walk(idx, chosen):
+        if len(out) > limit:
+            return
+        if idx == k:
+            if all(any(clash(x, y) for y in chosen) for x in range(k) if x not in chosen):
+                out.append(list(chosen))
+            return
+        if not any(clash(idx, y) for y in chosen):
+            walk(idx + 1, chosen + [idx])
+        walk(idx + 1, chosen)
+
+    walk(0, [])
+    return None if len(out) > limit else out
+
+
+def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, num_b: int,
+                     check_b: bool, summarize, limit: int = 64):
+    """``summarize(accepted)`` under the true tie order, when no tie order can change it.
+
+    ``accepted`` (positions, ascending) is the greedy result for one order of the pairs among each
+    group of equal ``r``. Pairs are given sorted by ``r``; within a group the true order is unknown
+    (it comes from the reference's R-tree and set iteration). Every outcome of every conflicting
+    group is followed (depth first, at most ``limit`` branches); returns ``(True, summary)`` when
+    all branches agree, ``(False, None)`` when they differ or there are too many.
+    ``check_b=False`` means pairs that differ on side ``a`` are already in their true order.
+    """
+    results = set()
+    stack = [(np.arange(len(a)), np.zeros(0, dtype=np.int64))]
+    branches = 0
+    while stack:
+        pos, prefix = stack.pop()
+        aa, bb, rr = a[pos], b[pos], r[pos]
+        acc = greedy_match(aa, bb, num_a, num_b)
+        conflict = _first_conflict(aa, bb, rr, acc, num_a, num_b, check_b)
+        if conflict is None:
+            results.add(summarize(np.concatenate([prefix, pos[acc]])))
+            if len(results) > 1:
+                return False, None
+            continue
+        start, stop = conflict
+        fixed = acc[acc < start]
+        used_a = np.zeros(num_a, dtype=bool)
+        used_a[aa[fixed]] = True
+        used_b = np.zeros(num_b, dtype=bool)
+        used_b[bb[fixed]] = True
+        group = np.arange(start, stop)
+        group = group[~(used_a[aa[group]] | used_b[bb[group]])]
+        if len(group) > 12:
+            return False, None
+        options = _maximal_matchings(aa[group].tolist(), bb[group].tolist(), limit)
+        branches += len(options) if options is not None else limit
+        if options is None or branches > limit:
+            return False, None
+        rest = np.arange(stop, len(pos))
+        for option in options:
+            chosen = group[option]
+            ua, ub = used_a.copy(), used_b.copy()
+            ua[aa[chosen]] = True
+            ub[bb[chosen]] = True
+            keep = rest[~(ua[aa[rest]] | ub[bb[rest]])]
+            stack.append((pos[keep], np.concatenate([prefix, pos[fixed], pos[chosen]])))
+    return True, results.pop()
 
 
 def _rtree_rank(points: np.ndarray) -> np.ndarray:
@@ -319,14 +403,18 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     # GEO order: squared distance, then pred point, then GT point (the R-tree's order on ties)
     order = np.lexsort((j, i, r))
     i_o, j_o, r_o = i[order], j[order], r[order]
-    accepted = greedy_match(i_o, j_o, n_pred, n_gt)
-    if _tie_sensitive(i_o, j_o, r_o, accepted, n_pred, n_gt, check_b=False):
+    def geo_summary(acc):
+        acc = np.sort(acc)
+        return len(acc), i_o[acc[::TOPO_EVERY]].tobytes(), j_o[acc[::TOPO_EVERY]].tobytes()
+
+    exact, _ = _greedy_outcomes(i_o, j_o, r_o, n_pred, n_gt, False, geo_summary)
+    if exact:
+        accepted = greedy_match(i_o, j_o, n_pred, n_gt)
+    else:
         order = np.lexsort((_rtree_rank(pg_gt.xy)[j], i, r))
         i_o, j_o = i[order], j[order]
         accepted = greedy_match(i_o, j_o, n_pred, n_gt)
-        src_pred, src_gt = i_o[accepted], j_o[accepted]
-    else:
-        src_pred, src_gt = i_o[accepted], j_o[accepted]
+    src_pred, src_gt = i_o[accepted], j_o[accepted]
     matched = len(src_pred)
     geo_precision = matched / n_pred
     geo_recall = matched / n_gt
@@ -349,11 +437,9 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
         if key not in cache:
             sel = set_pred[ii] & set_gt[jj]
             a, b, d = jj[sel], ii[sel], rr[sel]
-            acc = greedy_match(a, b, n_gt, n_pred)
-            if _tie_sensitive(a, b, d, acc, n_gt, n_pred, check_b=True):
-                cache[key] = None  # depends on the reference's set and R-tree order
-            else:
-                cache[key] = (len(acc) / n_set_pred, len(acc) / n_set_gt)
+            exact, count = _greedy_outcomes(a, b, d, n_gt, n_pred, True, len)
+            # None: the count depends on the reference's set and R-tree order
+            cache[key] = (count / n_set_pred, count / n_set_gt) if exact else None
         result = cache[key]
         if result is None:
             order_pred = pg_pred.visit_order(int(src_pred[row]))
