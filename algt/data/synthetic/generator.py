@@ -39,7 +39,8 @@ def world_style(seed: int, world_index: int) -> str:
 
 
 def sample_id(seed: int, split: str, world_index: int, k: int) -> str:
-    """Id of the ``k``-th sample of a world, e.g. ``austin_7_00012_003`` (city = style first)."""
+    """Id of the ``k``-th sample of a world: ``<style>_<seed>_<split digit><world:05d>_<k:03d>``,
+    e.g. ``austin_7_100012_003`` (eval split, world 12); the city (style) comes first."""
     return f"{world_style(seed, world_index)}_{seed}_{SPLITS[split]}{world_index:05d}_{k:03d}"
 
 

@@ -1,9 +1,10 @@
 """Paint a :class:`~algt.data.synthetic.world.World` as an aerial image (world px, RGB uint8).
 
-Layers, bottom to top: ground (grass / soil), sidewalks and verges, road and parking asphalt with
-patches, lane markings with wear (dashed lane lines, edge lines, yellow centre lines, stop lines,
-crosswalks, arrows), cars, building and car shadows, roofs, tree shadows, tree canopies; then
-tint, haze, blur and sensor noise. Lane markings are drawn from the same road geometry as the
+Layers, bottom to top: ground (grass / soil), sidewalks, verges and driveways, road and parking
+asphalt with patches and kerbs, lane markings with wear (dashed lane lines, edge lines, yellow
+centre lines, pocket lines, stop lines, crosswalks, arrows, parking stalls), cars, building and
+car shadows, roofs, tree and utility-pole shadows (bluish), tree canopies; then tint, haze, blur
+and sensor noise. Lane markings are drawn from the same road geometry as the
 lane graph, so the graph lies exactly between them.
 """
 
