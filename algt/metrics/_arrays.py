@@ -11,10 +11,11 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from algt.graph.io import node_positions
 
-__all__ = ["GraphArrays", "graph_arrays"]
+__all__ = ["GraphArrays", "graph_arrays", "undirected_csr"]
 
 
 @dataclass(frozen=True)
@@ -67,3 +68,21 @@ def graph_arrays(graph, source: str = "graph") -> GraphArrays:
         pos = np.zeros((0, 2), dtype=np.float64)
     edges = np.array([(index[u], index[v]) for u, v in graph.edges()], dtype=np.int64).reshape(-1, 2)
     return GraphArrays(pos, edges)
+
+
+def undirected_csr(n: int, u: np.ndarray, v: np.ndarray, weight: np.ndarray) -> csr_matrix:
+    """Symmetric ``(n, n)`` CSR adjacency with ``weight`` on u-v and v-u, for scipy.sparse.csgraph.
+
+    The edges must be distinct undirected pairs without self-loops. Built directly (canonical,
+    sorted indices) rather than through COO, whose conversion overhead dominates on small graphs;
+    zero weights stay explicit entries, i.e. edges of length 0.
+    """
+    rows = np.concatenate([u, v])
+    cols = np.concatenate([v, u])
+    order = np.lexsort((cols, rows))
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    mat = csr_matrix((np.concatenate([weight, weight])[order], cols[order].astype(np.int32), indptr),
+                     shape=(n, n))
+    mat.has_sorted_indices = True
+    return mat

@@ -25,10 +25,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ._arrays import GraphArrays
+from ._arrays import GraphArrays, undirected_csr
 
 __all__ = ["apls", "MetricGraph"]
 
@@ -76,11 +75,7 @@ def _all_pairs(n: int, u: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarra
     if n == 0:
         return np.zeros((0, 0))
     keep = u != v
-    u, v, w = u[keep], v[keep], w[keep]
-    # explicit zeros stay edges in a csr matrix built this way
-    mat = coo_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-                     shape=(n, n)).tocsr()
-    return dijkstra(mat, directed=True)
+    return dijkstra(undirected_csr(n, u[keep], v[keep], w[keep]), directed=True)
 
 
 def _point_segment_distance(px, py, ax, ay, bx, by):
@@ -96,6 +91,22 @@ def _point_segment_distance(px, py, ax, ay, bx, by):
     out = np.where(r >= 1, db, perp)
     out = np.where(r <= 0, da, out)
     return np.where(len2 == 0, da, out)
+
+
+def _point_segment_distance_scalar(px: float, py: float, ax: float, ay: float, bx: float,
+                                   by: float) -> float:
+    """:func:`_point_segment_distance` for one segment, same operations, on Python floats."""
+    dx, dy = bx - ax, by - ay
+    len2 = dx * dx + dy * dy
+    if len2 == 0.0:
+        return math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
+    r = ((px - ax) * dx + (py - ay) * dy) / len2
+    if r <= 0.0:
+        return math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
+    if r >= 1.0:
+        return math.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
+    s = ((ay - py) * dx - (ax - px) * dy) / len2
+    return abs(s) * math.sqrt(len2)
 
 
 def _project(px, py, ax, ay, bx, by):
@@ -154,7 +165,7 @@ class _SnappedGraph:
         if len(chain) > 2:
             for k in range(len(chain) - 1):
                 a, b = chain[k], chain[k + 1]
-                d = float(_point_segment_distance(px, py, xs[a], ys[a], xs[b], ys[b]))
+                d = _point_segment_distance_scalar(px, py, xs[a], ys[a], xs[b], ys[b])
                 if d < best_d:
                     best, best_d = k, d
         a, b = chain[best], chain[best + 1]

@@ -26,11 +26,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from ._arrays import GraphArrays
+from ._arrays import GraphArrays, undirected_csr
 
 __all__ = ["PointGraph", "densify", "geo_topo_metrics", "greedy_match"]
 
@@ -72,9 +71,7 @@ class PointGraph:
             lo = hi = np.zeros(0, dtype=np.int64)
         d = self.xy[lo] - self.xy[hi]
         weight = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-        rows = np.concatenate([lo, hi])
-        cols = np.concatenate([hi, lo])
-        self._csgraph = coo_matrix((np.concatenate([weight, weight]), (rows, cols)), shape=(n, n)).tocsr()
+        self._csgraph = undirected_csr(n, lo, hi, weight)
         n_comp, labels = connected_components(self._csgraph, directed=False)
         nodes_per = np.bincount(labels, minlength=n_comp)
         edges_per = np.bincount(labels[lo], minlength=n_comp)
