@@ -311,11 +311,13 @@ def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, nu
     ``accepted`` (positions, ascending) is the greedy result for one order of the pairs among each
     group of equal ``r``. Pairs are given sorted by ``r``; within a group the true order is unknown
     (it comes from the reference's R-tree and set iteration). Every outcome of every conflicting
-    group is followed (depth first, at most ``limit`` branches); returns ``(True, summary)`` when
-    all branches agree, ``(False, None)`` when they differ or there are too many.
+    group is followed (depth first, at most ``limit`` branches); returns ``(True, summary,
+    accepted)`` (``accepted`` of one branch) when all branches agree, ``(False, None, None)`` when
+    they differ or there are too many.
     ``check_b=False`` means pairs that differ on side ``a`` are already in their true order.
     """
     results = set()
+    first = None
     stack = [(np.arange(len(a)), np.zeros(0, dtype=np.int64))]
     branches = 0
     while stack:
@@ -324,9 +326,11 @@ def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, nu
         acc = greedy_match(aa, bb, num_a, num_b)
         conflict = _first_conflict(aa, bb, rr, acc, num_a, num_b, check_b)
         if conflict is None:
-            results.add(summarize(np.concatenate([prefix, pos[acc]])))
+            accepted = np.concatenate([prefix, pos[acc]])
+            results.add(summarize(accepted))
             if len(results) > 1:
-                return False, None
+                return False, None, None
+            first = accepted if first is None else first
             continue
         start, stop = conflict
         fixed = acc[acc < start]
@@ -337,11 +341,11 @@ def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, nu
         group = np.arange(start, stop)
         group = group[~(used_a[aa[group]] | used_b[bb[group]])]
         if len(group) > 12:
-            return False, None
+            return False, None, None
         options = _maximal_matchings(aa[group].tolist(), bb[group].tolist(), limit)
         branches += len(options) if options is not None else limit
         if options is None or branches > limit:
-            return False, None
+            return False, None, None
         rest = np.arange(stop, len(pos))
         for option in options:
             chosen = group[option]
@@ -350,7 +354,7 @@ def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, nu
             ub[bb[chosen]] = True
             keep = rest[~(ua[aa[rest]] | ub[bb[rest]])]
             stack.append((pos[keep], np.concatenate([prefix, pos[fixed], pos[chosen]])))
-    return True, results.pop()
+    return True, results.pop(), np.sort(first)
 
 
 def _rtree_rank(points: np.ndarray) -> np.ndarray:
@@ -360,6 +364,9 @@ def _rtree_rank(points: np.ndarray) -> np.ndarray:
     ``rtree.index.Index``. A range query walks that tree depth first in a fixed child order, so
     the results of every query come in one global order: the order of a query covering all.
     """
+    if len(points) <= 100:
+        # the tree is a single leaf (capacity 100) until the 101st insert: insertion order
+        return np.arange(len(points))
     import rtree  # its result order breaks ties in the reference
 
     idx = rtree.index.Index()
@@ -404,10 +411,8 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
         acc = np.sort(acc)
         return len(acc), i_o[acc[::TOPO_EVERY]].tobytes(), j_o[acc[::TOPO_EVERY]].tobytes()
 
-    exact, _ = _greedy_outcomes(i_o, j_o, r_o, n_pred, n_gt, False, geo_summary)
-    if exact:
-        accepted = greedy_match(i_o, j_o, n_pred, n_gt)
-    else:
+    exact, _, accepted = _greedy_outcomes(i_o, j_o, r_o, n_pred, n_gt, False, geo_summary)
+    if not exact:
         order = np.lexsort((_rtree_rank(pg_gt.xy)[j], i, r))
         i_o, j_o = i[order], j[order]
         accepted = greedy_match(i_o, j_o, n_pred, n_gt)
@@ -434,21 +439,27 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
         if key not in cache:
             sel = set_pred[ii] & set_gt[jj]
             a, b, d = jj[sel], ii[sel], rr[sel]
-            exact, count = _greedy_outcomes(a, b, d, n_gt, n_pred, True, len)
+            exact, count, _ = _greedy_outcomes(a, b, d, n_gt, n_pred, True, len)
             # None: the count depends on the reference's set and R-tree order
             cache[key] = (count / n_set_pred, count / n_set_gt) if exact else None
         result = cache[key]
         if result is None:
-            order_pred = pg_pred.visit_order(int(src_pred[row]))
+            # the reference's order: squared distance, GT point in its set order, pred point in
+            # the R-tree order of the pred set; the R-tree only where the GT order does not settle it
             order_gt = pg_gt.visit_order(int(src_gt[row]))
-            rank_pred = np.zeros(n_pred, dtype=np.int64)
-            rank_pred[order_pred] = _rtree_rank(pg_pred.xy[order_pred])
             pos_gt = np.zeros(n_gt, dtype=np.int64)
             pos_gt[order_gt] = np.arange(len(order_gt))
             sel = set_pred[i] & set_gt[j]
             a, b, d = j[sel], i[sel], r[sel]
-            order = np.lexsort((rank_pred[b], pos_gt[a], d))
-            count = len(greedy_match(a[order], b[order], n_gt, n_pred))
+            order = np.lexsort((b, pos_gt[a], d))
+            a, b, d = a[order], b[order], d[order]
+            exact, count, _ = _greedy_outcomes(a, b, d, n_gt, n_pred, False, len)
+            if not exact:
+                order_pred = pg_pred.visit_order(int(src_pred[row]))
+                rank_pred = np.zeros(n_pred, dtype=np.int64)
+                rank_pred[order_pred] = _rtree_rank(pg_pred.xy[order_pred])
+                order = np.lexsort((rank_pred[b], pos_gt[a], d))
+                count = len(greedy_match(a[order], b[order], n_gt, n_pred))
             result = (count / n_set_pred, count / n_set_gt)
         ps.append(result[0])
         rs.append(result[1])
