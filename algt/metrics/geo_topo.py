@@ -206,35 +206,19 @@ def greedy_match(a: np.ndarray, b: np.ndarray, num_a: int, num_b: int) -> np.nda
     """Greedy one-to-one matching of candidate pairs given in priority order.
 
     Returns the positions (ascending) of the accepted pairs: a pair is accepted iff neither of its
-    ends was taken by an earlier accepted pair. Pairs that come first at both of their ends are
-    accepted in bulk (numpy rounds); the rest is finished by a plain loop.
+    ends was taken by an earlier accepted pair. (A plain loop over a few hundred pairs beats
+    numpy rounds of "locally first" pairs here.)
     """
-    pos = np.arange(len(a))
+    taken_a = bytearray(num_a)
+    taken_b = bytearray(num_b)
     accepted = []
-    while len(a) > 48:
-        m = len(a)
-        ranks = np.arange(m)
-        first_a = np.full(num_a, m)
-        np.minimum.at(first_a, a, ranks)
-        first_b = np.full(num_b, m)
-        np.minimum.at(first_b, b, ranks)
-        dominant = (first_a[a] == ranks) & (first_b[b] == ranks)
-        accepted.append(pos[dominant])
-        used_a = np.zeros(num_a, dtype=bool)
-        used_a[a[dominant]] = True
-        used_b = np.zeros(num_b, dtype=bool)
-        used_b[b[dominant]] = True
-        keep = ~(used_a[a] | used_b[b])
-        a, b, pos = a[keep], b[keep], pos[keep]
-    taken_a, taken_b, rest = set(), set(), []
-    for k, x, y in zip(pos.tolist(), a.tolist(), b.tolist()):
-        if x in taken_a or y in taken_b:
+    for k, x, y in zip(range(len(a)), a.tolist(), b.tolist()):
+        if taken_a[x] or taken_b[y]:
             continue
-        taken_a.add(x)
-        taken_b.add(y)
-        rest.append(k)
-    accepted.append(np.array(rest, dtype=np.int64))
-    return np.sort(np.concatenate(accepted))
+        taken_a[x] = 1
+        taken_b[y] = 1
+        accepted.append(k)
+    return np.array(accepted, dtype=np.int64)
 
 
 def _first_conflict(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.ndarray,
@@ -284,21 +268,24 @@ def _maximal_matchings(a: list[int], b: list[int], limit: int) -> list[list[int]
     superset of the outcomes of the orders the reference can produce).
     """
     k = len(a)
+    clashes = [[y for y in range(k) if y != x and (a[x] == a[y] or b[x] == b[y])] for x in range(k)]
     out: list[list[int]] = []
-
-    def clash(x, y):
-        return a[x] == a[y] or b[x] == b[y]
 
     def walk(idx, chosen):
         if len(out) > limit:
             return
         if idx == k:
-            if all(any(clash(x, y) for y in chosen) for x in range(k) if x not in chosen):
+            if all(any(y in chosen for y in clashes[x]) for x in range(k) if x not in chosen):
                 out.append(list(chosen))
             return
-        if not any(clash(idx, y) for y in chosen):
-            walk(idx + 1, chosen + [idx])
-        walk(idx + 1, chosen)
+        blocked = any(y in chosen for y in clashes[idx])
+        if not blocked:
+            chosen.append(idx)
+            walk(idx + 1, chosen)
+            chosen.pop()
+        # leaving idx out can only be maximal if a chosen pair blocks it, now or later
+        if blocked or any(y > idx for y in clashes[idx]):
+            walk(idx + 1, chosen)
 
     walk(0, [])
     return None if len(out) > limit else out

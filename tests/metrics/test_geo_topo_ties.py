@@ -1,0 +1,80 @@
+"""The tie machinery of GEO/TOPO: greedy matching, outcome enumeration, R-tree order."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from algt.metrics.geo_topo import _greedy_outcomes, _maximal_matchings, _rtree_rank, greedy_match
+
+
+def _greedy_reference(pairs):
+    taken_a, taken_b, out = set(), set(), []
+    for k, (x, y) in enumerate(pairs):
+        if x not in taken_a and y not in taken_b:
+            taken_a.add(x)
+            taken_b.add(y)
+            out.append(k)
+    return out
+
+
+def test_greedy_match_matches_plain_loop():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        m = int(rng.integers(0, 200))
+        a, b = rng.integers(0, 30, m), rng.integers(0, 40, m)
+        assert greedy_match(a, b, 30, 40).tolist() == _greedy_reference(list(zip(a, b)))
+
+
+def test_maximal_matchings_are_all_greedy_outcomes():
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        k = int(rng.integers(1, 6))
+        a, b = rng.integers(0, 3, k).tolist(), rng.integers(0, 3, k).tolist()
+        by_orders = set()
+        for perm in itertools.permutations(range(k)):
+            acc = _greedy_reference([(a[p], b[p]) for p in perm])
+            by_orders.add(tuple(sorted(perm[q] for q in acc)))
+        assert set(map(tuple, _maximal_matchings(a, b, 1000))) == by_orders
+
+
+@pytest.mark.parametrize("check_b", [False, True])
+def test_greedy_outcomes_exact_means_every_tie_order_agrees(check_b):
+    """When the enumeration says "exact", every allowed reordering of ties gives that count."""
+    rng = np.random.default_rng(2 + check_b)
+    exact_seen = inexact_seen = 0
+    for _ in range(150):
+        m = int(rng.integers(2, 9))
+        r = np.sort(rng.integers(0, 3, m)).astype(float)
+        a, b = rng.integers(0, 4, m), rng.integers(0, 4, m)
+        if not check_b:  # side a is in its true order within each tie group
+            order = np.lexsort((a, r))
+            a, b, r = a[order], b[order], r[order]
+        exact, count, accepted = _greedy_outcomes(a, b, r, 4, 4, check_b, len)
+        counts = set()
+        groups = [np.flatnonzero(r == v) for v in np.unique(r)]
+        for perms in itertools.product(*(itertools.permutations(g) for g in groups)):
+            if not check_b and any(np.any(np.diff(a[list(p)]) < 0) for p in perms):
+                continue
+            order = np.concatenate(perms)
+            counts.add(len(greedy_match(a[order], b[order], 4, 4)))
+        if exact:
+            exact_seen += 1
+            assert counts == {count} and len(accepted) == count
+        else:
+            inexact_seen += 1
+    assert exact_seen and inexact_seen
+
+
+def test_rtree_rank_small_sets_are_insertion_order():
+    rtree = pytest.importorskip("rtree")
+    rng = np.random.default_rng(3)
+    for n in (1, 7, 100, 101, 180):
+        points = rng.uniform(0, 256, (n, 2))
+        idx = rtree.index.Index()
+        for k, (x, y) in enumerate(points.tolist()):
+            idx.insert(k, (x - 1, y - 1, x + 1, y + 1))
+        order = list(idx.intersection((-10, -10, 300, 300)))
+        rank = np.empty(n, dtype=np.int64)
+        rank[order] = np.arange(n)
+        assert _rtree_rank(points).tolist() == rank.tolist()
