@@ -15,9 +15,12 @@ What the reference computes (all lengths in pixels):
    point) are matched the same greedy way, giving (p, r). TOPO = GEO x mean(p), GEO x mean(r).
 
 Speed: candidate pairs come from KD-trees once; the inner matches reuse them. The greedy matching
-runs as rounds of "locally dominant" pairs in numpy, then a short Python loop. On tree-shaped
-point graphs the stack search is equivalent to a Dijkstra condition (see :func:`_reach_sets`);
-point graphs with cycles use an exact emulation of the reference's stack order.
+is a plain loop. The reference breaks ties among equal distances by its R-tree's result order and
+(TOPO) by Python set iteration order; both are costly to reproduce, so every possible outcome of
+the conflicting ties is followed first (:func:`_greedy_outcomes`) and the exact orders are only
+rebuilt when the outcomes differ. On tree-shaped point graphs the stack search is equivalent to
+a Dijkstra condition (see :func:`reach_sets`); point graphs with cycles use an exact emulation
+of the reference's stack order.
 """
 
 from __future__ import annotations
@@ -26,12 +29,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ._arrays import GraphArrays, undirected_csr
 
-__all__ = ["PointGraph", "densify", "geo_topo_metrics", "greedy_match"]
+__all__ = ["PointGraph", "densify", "geo_topo_metrics", "greedy_match", "reach_sets"]
 
 MATCH_RADIUS = 8  # pixels
 TOPO_RADIUS = 400.0  # pixels of accumulated path length
@@ -49,64 +52,21 @@ class PointGraph:
 
     xy: np.ndarray
     segments: np.ndarray
-    _csgraph: object = field(default=None, repr=False)
-    _labels: np.ndarray | None = field(default=None, repr=False)
-    _cyclic: np.ndarray | None = field(default=None, repr=False)
     _adjacency: list | None = field(default=None, repr=False)
 
     @property
     def num_points(self) -> int:
         return int(self.xy.shape[0])
 
-    def _build(self) -> None:
+    def links(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distinct undirected links ``(lo, hi, length)`` (lo < hi, point ids, pixels)."""
         n = self.num_points
         seg = self.segments
         seg = seg[seg[:, 0] != seg[:, 1]]
-        if len(seg):
-            lo = np.minimum(seg[:, 0], seg[:, 1])
-            hi = np.maximum(seg[:, 0], seg[:, 1])
-            pairs = np.unique(lo * n + hi)
-            lo, hi = pairs // n, pairs % n
-        else:
-            lo = hi = np.zeros(0, dtype=np.int64)
+        codes = np.unique(np.minimum(seg[:, 0], seg[:, 1]) * n + np.maximum(seg[:, 0], seg[:, 1]))
+        lo, hi = codes // n, codes % n
         d = self.xy[lo] - self.xy[hi]
-        weight = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-        self._csgraph = undirected_csr(n, lo, hi, weight)
-        n_comp, labels = connected_components(self._csgraph, directed=False)
-        nodes_per = np.bincount(labels, minlength=n_comp)
-        edges_per = np.bincount(labels[lo], minlength=n_comp)
-        self._labels = labels
-        self._cyclic = edges_per > nodes_per - 1
-
-    def reach_sets(self, sources: np.ndarray) -> np.ndarray:
-        """``(len(sources), N)`` bool: the points the reference's stack search visits."""
-        if self._csgraph is None:
-            self._build()
-        sources = np.asarray(sources, dtype=np.int64)
-        out = np.zeros((len(sources), self.num_points), dtype=bool)
-        if len(sources) == 0:
-            return out
-        cyclic = self._cyclic[self._labels[sources]]
-        tree_rows = np.flatnonzero(~cyclic)
-        if len(tree_rows):
-            # On a tree the search reaches every point by its unique path, and a point is visited
-            # iff its parent was expanded, i.e. the parent's path length is < 400. Dijkstra sums
-            # the same edge lengths in the same order, so the comparison is exact.
-            dist, pred = dijkstra(self._csgraph, directed=True, indices=sources[tree_rows],
-                                  return_predecessors=True)
-            parent_dist = np.take_along_axis(dist, np.maximum(pred, 0), axis=1)
-            visited = (pred >= 0) & (parent_dist < TOPO_RADIUS)
-            visited[np.arange(len(tree_rows)), sources[tree_rows]] = True
-            out[tree_rows] = visited
-        for row in np.flatnonzero(cyclic):
-            out[row] = self._stack_search(int(sources[row]))
-        return out
-
-    def _stack_search(self, source: int) -> np.ndarray:
-        """Exact emulation of the reference's depth-first search (graphs with cycles)."""
-        mask = np.zeros(self.num_points, dtype=bool)
-        mask[self.visit_order(source)] = True
-        return mask
+        return lo, hi, np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
 
     def visit_order(self, source: int) -> list[int]:
         """Points in the iteration order of the reference's ``list(visited)`` set."""
@@ -147,6 +107,43 @@ class PointGraph:
             by_value[key] = k
             as_set.add(key)
         return [by_value[p] for p in as_set]
+
+
+def reach_sets(graphs: list[PointGraph], sources: list[np.ndarray]) -> list[np.ndarray]:
+    """Per graph, ``(len(sources[g]), N_g)`` bool: the points the reference's stack search visits.
+
+    All graphs go into one block-diagonal csgraph and one Dijkstra call (the graphs are small, so
+    call overhead dominates). On a tree component the search reaches every point by its unique
+    path, and a point is visited iff its parent was expanded, i.e. the parent's path length is
+    < 400; Dijkstra sums the same edge lengths in the same order, so the comparison is exact.
+    Sources in a component with a cycle use the exact emulation :meth:`PointGraph.visit_order`.
+    """
+    offsets = np.cumsum([0] + [g.num_points for g in graphs])
+    n = int(offsets[-1])
+    links = [g.links() for g in graphs]
+    lo = np.concatenate([l[0] + o for l, o in zip(links, offsets)])
+    hi = np.concatenate([l[1] + o for l, o in zip(links, offsets)])
+    weight = np.concatenate([l[2] for l in links])
+    src = np.concatenate([np.asarray(s, dtype=np.int64) + o for s, o in zip(sources, offsets)])
+    if len(src) == 0:
+        return [np.zeros((0, g.num_points), dtype=bool) for g in graphs]
+    dist, pred = dijkstra(undirected_csr(n, lo, hi, weight), directed=True, indices=src,
+                          return_predecessors=True)
+    reached = np.isfinite(dist)
+    cyclic = reached[:, lo].sum(axis=1) > reached.sum(axis=1) - 1
+    parent_dist = np.take_along_axis(dist, np.maximum(pred, 0), axis=1)
+    visited = (pred >= 0) & (parent_dist < TOPO_RADIUS)
+    visited[np.arange(len(src)), src] = True
+    out = []
+    row = 0
+    for g, s, o in zip(graphs, sources, offsets):
+        block = visited[row:row + len(s), o:o + g.num_points]
+        for k in np.flatnonzero(cyclic[row:row + len(s)]).tolist():
+            block[k] = False
+            block[k, g.visit_order(int(s[k]))] = True
+        out.append(block)
+        row += len(s)
+    return out
 
 
 def _key_edges(graph: GraphArrays) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -412,8 +409,7 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
         return {"geo_precision": 0.0, "geo_recall": 0.0, "topo_precision": nan, "topo_recall": nan}
 
     src_pred, src_gt = src_pred[::TOPO_EVERY], src_gt[::TOPO_EVERY]
-    reach_pred = pg_pred.reach_sets(src_pred)
-    reach_gt = pg_gt.reach_sets(src_gt)
+    reach_pred, reach_gt = reach_sets([pg_pred, pg_gt], [src_pred, src_gt])
     # inner matches: squared distance, then GT point, then pred point
     inner = np.lexsort((i, j, r))
     ii, jj, rr = i[inner], j[inner], r[inner]
