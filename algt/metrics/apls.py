@@ -70,12 +70,26 @@ class MetricGraph:
         return int(self.xy.shape[0])
 
 
-def _all_pairs(n: int, u: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """All-pairs shortest path lengths (inf = unreachable) of an undirected weighted graph."""
-    if n == 0:
-        return np.zeros((0, 0))
-    keep = u != v
-    return dijkstra(undirected_csr(n, u[keep], v[keep], w[keep]), directed=True)
+def _all_pairs(graphs: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """All-pairs shortest path lengths (inf = unreachable) of undirected weighted graphs.
+
+    ``graphs`` holds ``(n, u, v, w)`` per graph; returns one ``(n, n)`` matrix per graph. All go
+    into one block-diagonal csgraph and one Dijkstra call (the graphs are small, so call overhead
+    dominates); blocks do not interact.
+    """
+    offsets = np.cumsum([0] + [g[0] for g in graphs])
+    total = int(offsets[-1])
+    if total == 0:
+        return [np.zeros((0, 0)) for _ in graphs]
+    us, vs, ws = [], [], []
+    for (n, u, v, w), o in zip(graphs, offsets):
+        keep = u != v
+        us.append(u[keep] + o)
+        vs.append(v[keep] + o)
+        ws.append(w[keep])
+    dist = dijkstra(undirected_csr(total, np.concatenate(us), np.concatenate(vs), np.concatenate(ws)),
+                    directed=True)
+    return [dist[o:o + g[0], o:o + g[0]] for g, o in zip(graphs, offsets)]
 
 
 def _point_segment_distance(px, py, ax, ay, bx, by):
@@ -209,7 +223,11 @@ class _SnappedGraph:
 
 
 def _snap(source: MetricGraph, target: MetricGraph):
-    """Insert all source nodes into target; return (prime distances, index of source j or -1)."""
+    """Insert all source nodes into target.
+
+    Returns the snapped graph ``(n, u, v, length)`` and, per source node j, its node index there
+    (-1 where it did not snap).
+    """
     snapped = _SnappedGraph(target)
     if source.num_nodes:
         e = target.edges
@@ -222,13 +240,11 @@ def _snap(source: MetricGraph, target: MetricGraph):
         sx, sy = source.xy[:, 0].tolist(), source.xy[:, 1].tolist()
         for j in np.flatnonzero(near_dist <= SNAP_DISTANCE).tolist():
             snapped.insert(j, sx[j], sy[j], int(nearest[j]))
-    n, u, v, w = snapped.lengths()
-    dist_prime = _all_pairs(n, u, v, w)
     where = np.full(source.num_nodes, -1, dtype=np.int64)
     for node, name in enumerate(snapped.names):
         if name[0] == "s":
             where[name[1]] = node
-    return dist_prime, where
+    return snapped.lengths(), where
 
 
 def _path_similarity(dist_native: np.ndarray, dist_prime: np.ndarray, where: np.ndarray) -> float:
@@ -270,10 +286,13 @@ def apls(gt: GraphArrays, pred: GraphArrays) -> float:
         return 0.0
     if len(g_gt.edges) == 0:
         return 0.0
-    native_gt = _all_pairs(g_gt.num_nodes, g_gt.edges[:, 0], g_gt.edges[:, 1], g_gt.length)
-    native_pred = _all_pairs(g_pred.num_nodes, g_pred.edges[:, 0], g_pred.edges[:, 1], g_pred.length)
-    prime_pred, where_gt = _snap(g_gt, g_pred)  # GT nodes inserted into pred
-    prime_gt, where_pred = _snap(g_pred, g_gt)  # pred nodes inserted into GT
+    snapped_pred, where_gt = _snap(g_gt, g_pred)  # GT nodes inserted into pred
+    snapped_gt, where_pred = _snap(g_pred, g_gt)  # pred nodes inserted into GT
+    native_gt, native_pred, prime_pred, prime_gt = _all_pairs([
+        (g_gt.num_nodes, g_gt.edges[:, 0], g_gt.edges[:, 1], g_gt.length),
+        (g_pred.num_nodes, g_pred.edges[:, 0], g_pred.edges[:, 1], g_pred.length),
+        snapped_pred, snapped_gt,
+    ])
     c_gt_onto_pred = _path_similarity(native_gt, prime_pred, where_gt)
     c_pred_onto_gt = _path_similarity(native_pred, prime_gt, where_pred)
     if c_gt_onto_pred <= 0 or c_pred_onto_gt <= 0 or math.isnan(c_gt_onto_pred) or math.isnan(c_pred_onto_gt):
