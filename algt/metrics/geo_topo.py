@@ -131,8 +131,9 @@ def reach_sets(graphs: list[PointGraph], sources: list[np.ndarray]) -> list[np.n
                           return_predecessors=True)
     reached = np.isfinite(dist)
     cyclic = reached[:, lo].sum(axis=1) > reached.sum(axis=1) - 1
-    parent_dist = np.take_along_axis(dist, np.maximum(pred, 0), axis=1)
-    visited = (pred >= 0) & (parent_dist < TOPO_RADIUS)
+    expanded = (dist < TOPO_RADIUS).ravel()
+    parent = np.maximum(pred, 0) + (np.arange(len(src)) * n)[:, None]
+    visited = (pred >= 0) & expanded[parent]
     visited[np.arange(len(src)), src] = True
     out = []
     row = 0
@@ -229,7 +230,7 @@ def _first_conflict(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.nd
     up to the first group where two live pairs share a point.
     """
     m = len(a)
-    if m < 2:
+    if m < 2 or not np.any(r[1:] == r[:-1]):
         return None
     taken_a = np.full(num_a, m)
     taken_a[a[accepted]] = accepted
