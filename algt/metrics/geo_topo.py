@@ -53,6 +53,8 @@ class PointGraph:
     xy: np.ndarray
     segments: np.ndarray
     _adjacency: list | None = field(default=None, repr=False)
+    _points: list | None = field(default=None, repr=False)
+    _index: dict | None = field(default=None, repr=False)
 
     @property
     def num_points(self) -> int:
@@ -71,6 +73,8 @@ class PointGraph:
     def visit_order(self, source: int) -> list[int]:
         """Points in the iteration order of the reference's ``list(visited)`` set."""
         if self._adjacency is None:
+            xs = self.xy[:, 0].tolist()
+            ys = self.xy[:, 1].tolist()
             adjacency: dict[int, list[int]] = {}
             for a, b in self.segments.tolist():
                 lst = adjacency.setdefault(a, [])
@@ -79,34 +83,33 @@ class PointGraph:
                 lst = adjacency.setdefault(b, [])
                 if a not in lst:
                     lst.append(a)
-            self._adjacency = [adjacency.get(i, []) for i in range(self.num_points)]
+            # neighbours with the link length, the reference's formula
+            self._adjacency = [
+                [(nb, math.sqrt((xs[i] - xs[nb]) ** 2 + (ys[i] - ys[nb]) ** 2)) for nb in adjacency.get(i, [])]
+                for i in range(self.num_points)
+            ]
+            self._points = list(zip(xs, ys))
+            self._index = {p: k for k, p in enumerate(self._points)}
         adjacency = self._adjacency
-        xs = self.xy[:, 0].tolist()
-        ys = self.xy[:, 1].tolist()
-        visited = set()
+        visited = bytearray(self.num_points)
         popped = []
         stack = [(source, 0.0)]
         while stack:
             cur, depth = stack.pop()
-            if cur not in visited:
-                visited.add(cur)
+            if not visited[cur]:
+                visited[cur] = 1
                 popped.append(cur)
             if depth >= TOPO_RADIUS:
                 continue
-            cx, cy = xs[cur], ys[cur]
-            for nb in adjacency[cur]:
-                if nb in visited:
-                    continue
-                stack.append((nb, depth + math.sqrt((cx - xs[nb]) ** 2 + (cy - ys[nb]) ** 2)))
+            for nb, length in adjacency[cur]:
+                if not visited[nb]:
+                    stack.append((nb, depth + length))
         # The reference returns list() of a set of (x, y) tuples: its order follows the tuples'
-        # hashes and insertion history, which a set built the same way reproduces.
-        by_value = {}
-        as_set = set()
-        for k in popped:  # incremental adds, so that the table grows as the reference's does
-            key = (xs[k], ys[k])
-            by_value[key] = k
-            as_set.add(key)
-        return [by_value[p] for p in as_set]
+        # hashes and insertion history, which a set built the same way (one add per point, in
+        # visit order; set() of a list adds one by one) reproduces.
+        points = self._points
+        index = self._index
+        return [index[p] for p in set([points[k] for k in popped])]
 
 
 def reach_sets(graphs: list[PointGraph], sources: list[np.ndarray]) -> list[np.ndarray]:
