@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import os
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
@@ -46,9 +45,42 @@ class SubmissionResult:
         })
 
 
-def _score(task):
-    key, gt, pred = task
-    return key, evaluate_arrays(gt, pred)
+def _prepare(gt_graph, pred_graph, where: str):
+    """``(gt, pred, None)`` as arrays, or ``(None, metrics, reason)`` for an unusable sample."""
+    try:
+        gt = gt_graph if isinstance(gt_graph, GraphArrays) else graph_arrays(gt_graph, f"annotation {where}")
+    except ValueError as exc:
+        return None, dict(_NAN), f"invalid ground truth: {exc}"
+    try:
+        pred = pred_graph if isinstance(pred_graph, GraphArrays) else \
+            graph_arrays(pred_graph, f"prediction {where}")
+    except ValueError as exc:
+        return None, dict(_ZERO), f"invalid prediction, scored 0: {exc}"
+    return gt, pred, None
+
+
+def _score(gt_graph, pred_graph, where: str):
+    """``(metrics, reason)`` of one sample; ``reason`` says why it is listed under failures."""
+    gt, pred, reason = _prepare(gt_graph, pred_graph, where)
+    if gt is None:
+        return pred, reason
+    return evaluate_arrays(gt, pred), degenerate_reason(pred)
+
+
+# (gt_results, pred_results, split) for forked workers: inherited, never pickled
+_FORKED_INPUT = None
+
+
+def _score_forked(key):
+    city, sample_id = key
+    gt_results, pred_results, split = _FORKED_INPUT
+    return key, _score(gt_results[city][split][sample_id], pred_results[city][split][sample_id],
+                       f"{city}/{split}/{sample_id}")
+
+
+def _score_arrays(task):
+    key, gt, pred, where = task
+    return key, _score(gt, pred, where)
 
 
 def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str = "eval",
@@ -83,57 +115,68 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
                              f"(available: {sorted(splits)})")
 
     result = SubmissionResult()
-    tasks = []
+    keys = []
     for city, splits in gt_results.items():
         preds = pred_results.get(city, {}).get(split, {})
         result.per_sample[city] = {}
-        for sample_id, gt_graph in splits[split].items():
-            key = (city, sample_id)
-            if sample_id not in preds:
+        for sample_id in splits[split]:
+            if sample_id in preds:
+                result.per_sample[city][sample_id] = None  # keeps the annotation order
+                keys.append((city, sample_id))
+            else:
                 result.missing.setdefault(city, []).append(sample_id)
                 result.per_sample[city][sample_id] = dict(_ZERO)
                 if progress:
                     progress(1)
-                continue
-            try:
-                gt = graph_arrays(gt_graph, f"annotation {city}/{split}/{sample_id}")
-            except ValueError as exc:
-                result.failures.setdefault(city, {})[sample_id] = f"invalid ground truth: {exc}"
-                result.per_sample[city][sample_id] = dict(_NAN)
-                if progress:
-                    progress(1)
-                continue
-            try:
-                pred = graph_arrays(preds[sample_id], f"prediction {city}/{split}/{sample_id}")
-            except ValueError as exc:
-                result.failures.setdefault(city, {})[sample_id] = f"invalid prediction, scored 0: {exc}"
-                result.per_sample[city][sample_id] = dict(_ZERO)
-                if progress:
-                    progress(1)
-                continue
-            reason = degenerate_reason(pred)
-            if reason:
-                result.failures.setdefault(city, {})[sample_id] = reason
-            result.per_sample[city][sample_id] = None  # keeps the annotation order
-            tasks.append((key, gt, pred))
+
+    reasons = {}
 
     def store(item):
-        (city, sample_id), metrics = item
+        (city, sample_id), (metrics, reason) = item
         result.per_sample[city][sample_id] = metrics
+        reasons[city, sample_id] = reason
         if progress:
             progress(1)
 
-    workers = max(1, int(workers))
-    if workers == 1 or len(tasks) < 2:
-        for task in tasks:
-            store(_score(task))
-    else:
-        ctx = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-        chunk = max(1, min(32, len(tasks) // (workers * 4)))
-        with ctx.Pool(workers) as pool:
-            for item in pool.imap_unordered(_score, tasks, chunksize=chunk):
-                store(item)
+    def graphs(key):
+        city, sample_id = key
+        return gt_results[city][split][sample_id], pred_results[city][split][sample_id], \
+            f"{city}/{split}/{sample_id}"
 
+    workers = max(1, min(int(workers), len(keys)))
+    if workers == 1:
+        for key in keys:
+            store((key, _score(*graphs(key))))
+    else:
+        # small chunks balance the uneven per-sample cost; each chunk is one round trip
+        chunk = max(1, len(keys) // (workers * 8))
+        if "fork" in multiprocessing.get_all_start_methods():
+            # workers inherit the loaded pickles and convert their own samples: only keys and
+            # metric dicts cross process boundaries
+            global _FORKED_INPUT
+            _FORKED_INPUT = (gt_results, pred_results, split)
+            try:
+                with multiprocessing.get_context("fork").Pool(workers) as pool:
+                    for item in pool.imap_unordered(_score_forked, keys, chunksize=chunk):
+                        store(item)
+            finally:
+                _FORKED_INPUT = None
+        else:
+            # spawned workers: send compact arrays, not networkx graphs
+            tasks = []
+            for key in keys:
+                gt, pred, reason = _prepare(*graphs(key))
+                if gt is None:
+                    store((key, (pred, reason)))
+                else:
+                    tasks.append((key, gt, pred, graphs(key)[2]))
+            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                for item in pool.imap_unordered(_score_arrays, tasks, chunksize=chunk):
+                    store(item)
+
+    for city, sample_id in keys:  # in annotation order, whatever order the workers finished in
+        if reasons[city, sample_id]:
+            result.failures.setdefault(city, {})[sample_id] = reasons[city, sample_id]
     result.per_city = {city: pool_samples(samples) for city, samples in result.per_sample.items()}
     result.overall = pool_cities(result.per_city)
     result.nan_counts = nan_counts(result.per_sample)
