@@ -222,44 +222,44 @@ def greedy_match(a: np.ndarray, b: np.ndarray, num_a: int, num_b: int) -> np.nda
     return np.array(accepted, dtype=np.int64)
 
 
-def _first_conflict(a: np.ndarray, b: np.ndarray, r: np.ndarray, accepted: np.ndarray,
-                    num_a: int, num_b: int, check_b: bool) -> tuple[int, int] | None:
-    """The first group of equal-distance pairs whose order can matter, as ``(start, end)``.
+def _greedy_pass(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, num_b: int,
+                 check_b: bool) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """Greedy matching in the given order, up to the first group of ties whose order can matter.
 
-    Pairs are in priority order (``r`` ascending) and ``accepted`` is the greedy result of that
-    order. A pair is *live* when neither end was taken before its group of equal ``r``. While the
-    live pairs of a group are disjoint (on side ``a``, and on side ``b`` when ``check_b``), every
-    order of the group accepts exactly them, so the greedy state agrees with any other tie order
-    up to the first group where two live pairs share a point.
+    Pairs are in priority order (``r`` ascending). A pair is *live* when neither end was taken
+    before its group of equal ``r``. While the live pairs of a group are disjoint (on side ``a``,
+    and on side ``b`` when ``check_b``), every order of the group accepts exactly them, so the
+    result agrees with any other tie order. Returns the accepted positions and ``None``, or, at
+    the first group where two live pairs share a point, the positions accepted before it and
+    the group as ``(start, stop)``.
     """
     m = len(a)
-    if m < 2 or not np.any(r[1:] == r[:-1]):
-        return None
-    taken_a = np.full(num_a, m)
-    taken_a[a[accepted]] = accepted
-    taken_b = np.full(num_b, m)
-    taken_b[b[accepted]] = accepted
+    if m == 0:
+        return np.zeros(0, dtype=np.int64), None
     new_group = np.empty(m, dtype=bool)
     new_group[0] = True
-    new_group[1:] = r[1:] != r[:-1]
-    group = np.cumsum(new_group) - 1
-    starts = np.flatnonzero(new_group)
-    group_start = starts[group]
-    live = (taken_a[a] >= group_start) & (taken_b[b] >= group_start)
-    g = group[live]
-    if len(g) < 2 or not np.any(g[1:] == g[:-1]):
-        return None
-    first = None
-    for side, n_side in ((a[live], num_a), (b[live], num_b)) if check_b else ((a[live], num_a),):
-        code = np.sort(g * n_side + side)
-        dup = np.flatnonzero(code[1:] == code[:-1])
-        if len(dup):
-            k = int(code[dup[0]] // n_side)
-            first = k if first is None else min(first, k)
-    if first is None:
-        return None
-    stop = starts[first + 1] if first + 1 < len(starts) else m
-    return int(starts[first]), int(stop)
+    np.not_equal(r[1:], r[:-1], out=new_group[1:])
+    group_of = np.cumsum(new_group).tolist()
+    taken_a = [0] * num_a  # group (1-based) that took the point, 0 = free
+    taken_b = [0] * num_b
+    seen_a = [0] * num_a  # last group with a live pair on the point
+    seen_b = [0] * num_b
+    accepted = []
+    for k, x, y, g in zip(range(m), a.tolist(), b.tolist(), group_of):
+        ta, tb = taken_a[x], taken_b[y]
+        if (ta and ta != g) or (tb and tb != g):
+            continue  # not live
+        if seen_a[x] == g or (check_b and seen_b[y] == g):
+            start = int(np.searchsorted(group_of, g))  # group_of is non-decreasing
+            stop = int(np.searchsorted(group_of, g, side="right"))
+            return np.array([p for p in accepted if p < start], dtype=np.int64), (start, stop)
+        seen_a[x] = g
+        seen_b[y] = g
+        if not (ta or tb):
+            taken_a[x] = g
+            taken_b[y] = g
+            accepted.append(k)
+    return np.array(accepted, dtype=np.int64), None
 
 
 def _maximal_matchings(a: list[int], b: list[int], limit: int) -> list[list[int]] | None:
@@ -311,8 +311,7 @@ def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, nu
     while stack:
         pos, prefix = stack.pop()
         aa, bb, rr = a[pos], b[pos], r[pos]
-        acc = greedy_match(aa, bb, num_a, num_b)
-        conflict = _first_conflict(aa, bb, rr, acc, num_a, num_b, check_b)
+        acc, conflict = _greedy_pass(aa, bb, rr, num_a, num_b, check_b)
         if conflict is None:
             accepted = np.concatenate([prefix, pos[acc]])
             results.add(summarize(accepted))
@@ -321,7 +320,7 @@ def _greedy_outcomes(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, nu
             first = accepted if first is None else first
             continue
         start, stop = conflict
-        fixed = acc[acc < start]
+        fixed = acc
         used_a = np.zeros(num_a, dtype=bool)
         used_a[aa[fixed]] = True
         used_b = np.zeros(num_b, dtype=bool)
