@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from ._arrays import GraphArrays, undirected_csr
 
-__all__ = ["PointGraph", "densify", "geo_topo_metrics", "greedy_match", "reach_sets"]
+__all__ = ["PointGraph", "densify", "densify_many", "geo_topo_metrics", "greedy_match", "reach_sets"]
 
 MATCH_RADIUS = 8  # pixels
 TOPO_RADIUS = 400.0  # pixels of accumulated path length
@@ -173,10 +173,17 @@ def _key_edges(graph: GraphArrays) -> list[tuple[tuple[int, int], tuple[int, int
 
 def densify(graph: GraphArrays) -> PointGraph:
     """The reference's interpolated point graph (pixels), see the module docstring."""
-    key_edges = _key_edges(graph)
-    if not key_edges:
-        return PointGraph(np.zeros((0, 2)), np.zeros((0, 2), dtype=np.int64))
-    ends = np.array(key_edges, dtype=np.float64)  # (K, 2 ends, 2 coords)
+    return densify_many([graph])[0]
+
+
+def densify_many(graphs: list[GraphArrays]) -> list[PointGraph]:
+    """:func:`densify` of several graphs with one set of array operations (they are small)."""
+    key_edges = [_key_edges(g) for g in graphs]
+    empty = PointGraph(np.zeros((0, 2)), np.zeros((0, 2), dtype=np.int64))
+    if not any(key_edges):
+        return [empty for _ in graphs]
+    ends = np.array([e for edges in key_edges for e in edges], dtype=np.float64)  # (K, 2 ends, 2)
+    graph_of_edge = np.repeat(np.arange(len(graphs)), [len(e) for e in key_edges])
     p1, p2 = ends[:, 0], ends[:, 1]
     diff = p1 - p2
     counts = np.maximum(2, np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2).astype(np.int64) // 2 + 1)
@@ -190,17 +197,35 @@ def densify(graph: GraphArrays) -> PointGraph:
     # segment k links point k-1 and k of the same edge; both ends must be inside
     seg_valid = (step >= 1) & inside & np.roll(inside, 1)
     seg_end = np.flatnonzero(seg_valid)
-    if len(seg_end) == 0:
-        return PointGraph(np.zeros((0, 2)), np.zeros((0, 2), dtype=np.int64))
     flat = np.stack([seg_end - 1, seg_end], axis=1).reshape(-1)
-    values = xy[flat, 0] + 1j * xy[flat, 1]
-    uniq, first, inverse = np.unique(values, return_index=True, return_inverse=True)
-    rank = np.empty(len(uniq), dtype=np.int64)
-    order = np.argsort(first, kind="stable")
-    rank[order] = np.arange(len(uniq))
-    ids = rank[inverse.reshape(-1)]
-    points = xy[flat[first[order]]]
-    return PointGraph(points, ids.reshape(-1, 2))
+    graph_of_flat = graph_of_edge[edge_of[flat]]
+    # distinct (graph, x, y), numbered per graph in order of first appearance; graphs come in
+    # order, so one global numbering by first appearance is graph by graph
+    order = np.lexsort((xy[flat, 1], xy[flat, 0], graph_of_flat))
+    sorted_xy = xy[flat[order]]
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = np.any(sorted_xy[1:] != sorted_xy[:-1], axis=1) | \
+        (graph_of_flat[order[1:]] != graph_of_flat[order[:-1]])
+    inverse = np.empty(len(order), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    first = order[new]
+    by_first = np.argsort(first)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[by_first] = np.arange(len(first))
+    ids = rank[inverse].reshape(-1, 2)
+    points = xy[flat[first[by_first]]]
+    point_counts = np.bincount(graph_of_flat[first], minlength=len(graphs))
+    seg_counts = np.bincount(graph_of_flat[::2], minlength=len(graphs))
+    out = []
+    p_off = s_off = 0
+    for n_points, n_segs in zip(point_counts.tolist(), seg_counts.tolist()):
+        if n_segs == 0:
+            out.append(empty)
+        else:
+            out.append(PointGraph(points[p_off:p_off + n_points], ids[s_off:s_off + n_segs] - p_off))
+        p_off += n_points
+        s_off += n_segs
+    return out
 
 
 def greedy_match(a: np.ndarray, b: np.ndarray, num_a: int, num_b: int) -> np.ndarray:
@@ -385,8 +410,7 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     All four are 0 when either densified graph has no point (the reference divides by zero and
     catches it); TOPO is NaN when no point pair is within 8 px.
     """
-    pg_pred = densify(pred)
-    pg_gt = densify(gt)
+    pg_pred, pg_gt = densify_many([pred, gt])
     n_pred, n_gt = pg_pred.num_points, pg_gt.num_points
     if n_pred == 0 or n_gt == 0:
         return {"geo_precision": 0.0, "geo_recall": 0.0, "topo_precision": 0.0, "topo_recall": 0.0}
@@ -418,10 +442,11 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     ii, jj, rr = i[inner], j[inner], r[inner]
     cache: dict[bytes, tuple[float, float] | None] = {}
     ps, rs = [], []
-    for row in range(len(src_pred)):
+    sizes = zip(reach_pred.sum(axis=1).tolist(), reach_gt.sum(axis=1).tolist())
+    keys = np.concatenate([np.packbits(reach_pred, axis=1), np.packbits(reach_gt, axis=1)], axis=1)
+    for row, (n_set_pred, n_set_gt) in enumerate(sizes):
         set_pred, set_gt = reach_pred[row], reach_gt[row]
-        n_set_pred, n_set_gt = int(set_pred.sum()), int(set_gt.sum())
-        key = np.packbits(set_pred).tobytes() + b"|" + np.packbits(set_gt).tobytes()
+        key = keys[row].tobytes()
         if key not in cache:
             sel = set_pred[ii] & set_gt[jj]
             a, b, d = jj[sel], ii[sel], rr[sel]

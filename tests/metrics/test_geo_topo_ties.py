@@ -78,3 +78,21 @@ def test_rtree_rank_small_sets_are_insertion_order():
         rank = np.empty(n, dtype=np.int64)
         rank[order] = np.arange(n)
         assert _rtree_rank(points).tolist() == rank.tolist()
+
+
+def test_densify_many_keeps_graphs_apart():
+    from algt.metrics import GraphArrays
+    from algt.metrics.geo_topo import densify, densify_many
+
+    g = GraphArrays.from_lists([[10.5, 20.0], [40.0, 20.0], [40.0, 60.25], [10.9, 20.7]],
+                               [[0, 1], [1, 2], [3, 1]])
+    shifted = GraphArrays(g.pos + 3.0, g.edges)
+    empty = GraphArrays.from_lists([[1.0, 1.0]], [])
+    single = densify(g)
+    assert single.num_points > 10 and single.segments.max() == single.num_points - 1
+    out = densify_many([g, empty, g, shifted])
+    assert out[1].num_points == 0
+    for pg, ref in ((out[0], single), (out[2], single)):
+        assert np.array_equal(pg.xy, ref.xy) and np.array_equal(pg.segments, ref.segments)
+    assert np.array_equal(out[3].segments, single.segments)
+    assert np.allclose(out[3].xy, single.xy + 3.0, atol=1.0)
