@@ -70,17 +70,22 @@ class MetricGraph:
         return int(self.xy.shape[0])
 
 
-def _all_pairs(graphs: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
-    """All-pairs shortest path lengths (inf = unreachable) of undirected weighted graphs.
+def _all_pairs(graphs: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
+               sources: list[np.ndarray | None]) -> list[np.ndarray]:
+    """Shortest path lengths (inf = unreachable) of undirected weighted graphs.
 
-    ``graphs`` holds ``(n, u, v, w)`` per graph; returns one ``(n, n)`` matrix per graph. All go
-    into one block-diagonal csgraph and one Dijkstra call (the graphs are small, so call overhead
-    dominates); blocks do not interact.
+    ``graphs`` holds ``(n, u, v, w)`` per graph and ``sources`` the start nodes per graph (None:
+    all); returns one ``(len(sources), n)`` matrix per graph. All graphs go into one
+    block-diagonal csgraph and one Dijkstra call (they are small, so call overhead dominates);
+    blocks do not interact.
     """
     offsets = np.cumsum([0] + [g[0] for g in graphs])
     total = int(offsets[-1])
-    if total == 0:
-        return [np.zeros((0, 0)) for _ in graphs]
+    starts = [np.arange(g[0]) if s is None else np.asarray(s, dtype=np.int64)
+              for g, s in zip(graphs, sources)]
+    counts = np.cumsum([0] + [len(s) for s in starts])
+    if total == 0 or counts[-1] == 0:
+        return [np.zeros((len(s), g[0])) for g, s in zip(graphs, starts)]
     us, vs, ws = [], [], []
     for (n, u, v, w), o in zip(graphs, offsets):
         keep = u != v
@@ -88,8 +93,8 @@ def _all_pairs(graphs: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> 
         vs.append(v[keep] + o)
         ws.append(w[keep])
     dist = dijkstra(undirected_csr(total, np.concatenate(us), np.concatenate(vs), np.concatenate(ws)),
-                    directed=True)
-    return [dist[o:o + g[0], o:o + g[0]] for g, o in zip(graphs, offsets)]
+                    directed=True, indices=np.concatenate([s + o for s, o in zip(starts, offsets)]))
+    return [dist[c0:c1, o:o + g[0]] for g, o, c0, c1 in zip(graphs, offsets, counts[:-1], counts[1:])]
 
 
 def _point_segment_distance(px, py, ax, ay, bx, by):
@@ -248,7 +253,11 @@ def _snap(source: MetricGraph, target: MetricGraph):
 
 
 def _path_similarity(dist_native: np.ndarray, dist_prime: np.ndarray, where: np.ndarray) -> float:
-    """One direction's C (see the module docstring)."""
+    """One direction's C (see the module docstring).
+
+    ``dist_native``: all pairs of the source graph; ``dist_prime``: rows from the snapped source
+    nodes ``where[where >= 0]`` (in source node order) in the graph they were inserted into.
+    """
     n = dist_native.shape[0]
     reachable = np.isfinite(dist_native)
     np.fill_diagonal(reachable, False)
@@ -265,7 +274,7 @@ def _path_similarity(dist_native: np.ndarray, dist_prime: np.ndarray, where: np.
         native = dist_native[rows]
         considered = np.isfinite(native) & (native >= MIN_PATH_LENGTH)
         idx = np.maximum(where, 0)
-        prime = dist_prime[idx[rows]][:, idx]
+        prime = dist_prime[:, idx]
         prime = np.where(present[None, :], prime, np.inf)
         with np.errstate(invalid="ignore", divide="ignore"):
             diff = np.minimum(1.0, np.abs(native - prime) / native)
@@ -292,7 +301,7 @@ def apls(gt: GraphArrays, pred: GraphArrays) -> float:
         (g_gt.num_nodes, g_gt.edges[:, 0], g_gt.edges[:, 1], g_gt.length),
         (g_pred.num_nodes, g_pred.edges[:, 0], g_pred.edges[:, 1], g_pred.length),
         snapped_pred, snapped_gt,
-    ])
+    ], [None, None, where_gt[where_gt >= 0], where_pred[where_pred >= 0]])
     c_gt_onto_pred = _path_similarity(native_gt, prime_pred, where_gt)
     c_pred_onto_gt = _path_similarity(native_pred, prime_gt, where_pred)
     if c_gt_onto_pred <= 0 or c_pred_onto_gt <= 0 or math.isnan(c_gt_onto_pred) or math.isnan(c_pred_onto_gt):

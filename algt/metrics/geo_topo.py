@@ -477,6 +477,7 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     return {
         "geo_precision": geo_precision,
         "geo_recall": geo_recall,
-        "topo_precision": float(geo_precision * np.mean(ps)),
-        "topo_recall": float(geo_recall * np.mean(rs)),
+        # np.mean's arithmetic, without its overhead
+        "topo_precision": float(geo_precision * (np.add.reduce(np.array(ps)) / len(ps))),
+        "topo_recall": float(geo_recall * (np.add.reduce(np.array(rs)) / len(rs))),
     }
