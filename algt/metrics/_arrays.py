@@ -60,14 +60,27 @@ def graph_arrays(graph, source: str = "graph") -> GraphArrays:
         raise ValueError(f"{source}: expected a networkx graph, got {type(graph).__name__}")
     if graph.is_multigraph():
         graph = nx.DiGraph(graph) if graph.is_directed() else nx.Graph(graph)
-    positions = node_positions(graph, source)
-    index = {node: i for i, node in enumerate(graph.nodes)}
-    if positions:
+    pos = _fast_positions(graph)
+    if pos is None:  # something is off: the careful per-node check names the node
+        positions = node_positions(graph, source)
         pos = np.array(list(positions.values()), dtype=np.float64).reshape(-1, 2)
-    else:
-        pos = np.zeros((0, 2), dtype=np.float64)
+    index = {node: i for i, node in enumerate(graph.nodes)}
     edges = np.array([(index[u], index[v]) for u, v in graph.edges()], dtype=np.int64).reshape(-1, 2)
     return GraphArrays(pos, edges)
+
+
+def _fast_positions(graph) -> np.ndarray | None:
+    """``(N, 2)`` float64 positions in one conversion when every node has a finite ``[x, y]``."""
+    if graph.number_of_nodes() == 0:
+        return np.zeros((0, 2), dtype=np.float64)
+    try:
+        pos = np.array([data.get("pos") for _, data in graph.nodes(data=True)], dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if pos.ndim != 2 or pos.shape[1] < 2:
+        return None
+    pos = np.ascontiguousarray(pos[:, :2])
+    return pos if np.all(np.isfinite(pos)) else None
 
 
 def undirected_csr(n: int, u: np.ndarray, v: np.ndarray, weight: np.ndarray) -> csr_matrix:

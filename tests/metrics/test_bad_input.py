@@ -128,3 +128,18 @@ def test_cli_json(tmp_path, capsys):
     assert data["overall"]["geo_precision"] == pytest.approx(0.25)
     shown = capsys.readouterr().out
     assert "TOPO Precision" in shown and "GEO Precision" in shown and "Graph IoU" in shown
+
+
+def test_graph_arrays_accepts_any_xy_form():
+    from algt.metrics import graph_arrays
+
+    g = nx.DiGraph()
+    g.add_node("a", pos=[1.5, 2.0])
+    g.add_node("b", pos=(3.0, 4.0))
+    g.add_node("c", pos=np.array([5.0, 6.0, 7.0]))
+    g.add_edge("a", "c")
+    arrays = graph_arrays(g)
+    assert arrays.pos.tolist() == [[1.5, 2.0], [3.0, 4.0], [5.0, 6.0]]
+    assert arrays.edges.tolist() == [[0, 2]]
+    g.nodes["b"]["pos"] = np.array([[3.0], [4.0]])  # mixed shapes: the per-node path
+    assert graph_arrays(g).pos.tolist() == [[1.5, 2.0], [3.0, 4.0], [5.0, 6.0]]
