@@ -441,6 +441,7 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     inner = np.lexsort((i, j, r))
     ii, jj, rr = i[inner], j[inner], r[inner]
     cache: dict[bytes, tuple[float, float] | None] = {}
+    tree_ranks: dict[bytes, np.ndarray] = {}
     ps, rs = [], []
     sizes = zip(reach_pred.sum(axis=1).tolist(), reach_gt.sum(axis=1).tolist())
     keys = np.concatenate([np.packbits(reach_pred, axis=1), np.packbits(reach_gt, axis=1)], axis=1)
@@ -467,8 +468,12 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
             exact, count, _ = _greedy_outcomes(a, b, d, n_gt, n_pred, False, len)
             if not exact:
                 order_pred = pg_pred.visit_order(int(src_pred[row]))
+                inserted = pg_pred.xy[order_pred]
+                tree_key = inserted.tobytes()  # rows often share the insertion order
+                if tree_key not in tree_ranks:
+                    tree_ranks[tree_key] = _rtree_rank(inserted)
                 rank_pred = np.zeros(n_pred, dtype=np.int64)
-                rank_pred[order_pred] = _rtree_rank(pg_pred.xy[order_pred])
+                rank_pred[order_pred] = tree_ranks[tree_key]
                 order = np.lexsort((rank_pred[b], pos_gt[a], d))
                 count = len(greedy_match(a[order], b[order], n_gt, n_pred))
             result = (count / n_set_pred, count / n_set_gt)
