@@ -22,6 +22,10 @@ def render_graph(graph: GraphArrays, area_size=(256, 256), lane_width: int = 10)
         return canvas
     # int() of a float truncates toward zero, like np.trunc.
     pix = np.trunc(graph.pos).astype(np.int64)
+    if np.abs(pix).max() < 2**31:
+        # one call for all edges: each 2-point open polyline is drawn exactly as cv2.line
+        cv2.polylines(canvas, list(pix.astype(np.int32)[graph.edges]), False, 255, int(lane_width))
+        return canvas
     for u, v in graph.edges.tolist():
         cv2.line(canvas, (int(pix[u, 0]), int(pix[u, 1])), (int(pix[v, 0]), int(pix[v, 1])),
                  255, int(lane_width))
