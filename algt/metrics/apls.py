@@ -217,13 +217,17 @@ class _SnappedGraph:
             keep[split] = False
             us, vs, ws = [t.edges[keep, 0]], [t.edges[keep, 1]], [t.length[keep]]
             xs, ys = np.array(self.xs), np.array(self.ys)
+            starts, ends = [], []
             for e in split.tolist():
-                c = np.array(self.chains[e], dtype=np.int64)
-                dx = xs[c[1:]] - xs[c[:-1]]
-                dy = ys[c[1:]] - ys[c[:-1]]
-                us.append(c[:-1])
-                vs.append(c[1:])
-                ws.append(np.sqrt(dx * dx + dy * dy))
+                chain = self.chains[e]
+                starts.extend(chain[:-1])
+                ends.extend(chain[1:])
+            c0, c1 = np.array(starts, dtype=np.int64), np.array(ends, dtype=np.int64)
+            dx = xs[c1] - xs[c0]
+            dy = ys[c1] - ys[c0]
+            us.append(c0)
+            vs.append(c1)
+            ws.append(np.sqrt(dx * dx + dy * dy))
         return len(self.xs), np.concatenate(us), np.concatenate(vs), np.concatenate(ws)
 
 
