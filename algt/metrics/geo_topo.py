@@ -394,10 +394,10 @@ def _rtree_rank(points: np.ndarray) -> np.ndarray:
 
 def _candidate_pairs(pred_xy: np.ndarray, gt_xy: np.ndarray):
     """All (pred point, GT point, squared distance) with squared distance < 64 (pixels^2)."""
-    tree_pred = cKDTree(pred_xy)
-    tree_gt = cKDTree(gt_xy)
-    coo = tree_pred.sparse_distance_matrix(tree_gt, MATCH_RADIUS + 1e-6, output_type="coo_matrix")
-    i, j = coo.row.astype(np.int64), coo.col.astype(np.int64)
+    found = cKDTree(pred_xy).sparse_distance_matrix(cKDTree(gt_xy), MATCH_RADIUS + 1e-6,
+                                                    output_type="ndarray")
+    # (every later sort has a total key, so the order found here does not matter)
+    i, j = found["i"].astype(np.int64), found["j"].astype(np.int64)
     # the reference's formula, so that ties and the strict bound are bit-identical
     r = (gt_xy[j, 0] - pred_xy[i, 0]) ** 2 + (gt_xy[j, 1] - pred_xy[i, 1]) ** 2
     keep = r < MATCH_RADIUS * MATCH_RADIUS
