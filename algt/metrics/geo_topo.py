@@ -60,16 +60,6 @@ class PointGraph:
     def num_points(self) -> int:
         return int(self.xy.shape[0])
 
-    def links(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Distinct undirected links ``(lo, hi, length)`` (lo < hi, point ids, pixels)."""
-        n = self.num_points
-        seg = self.segments
-        seg = seg[seg[:, 0] != seg[:, 1]]
-        codes = np.unique(np.minimum(seg[:, 0], seg[:, 1]) * n + np.maximum(seg[:, 0], seg[:, 1]))
-        lo, hi = codes // n, codes % n
-        d = self.xy[lo] - self.xy[hi]
-        return lo, hi, np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-
     def visit_order(self, source: int) -> list[int]:
         """Points in the iteration order of the reference's ``list(visited)`` set."""
         if self._adjacency is None:
@@ -123,10 +113,14 @@ def reach_sets(graphs: list[PointGraph], sources: list[np.ndarray]) -> list[np.n
     """
     offsets = np.cumsum([0] + [g.num_points for g in graphs])
     n = int(offsets[-1])
-    links = [g.links() for g in graphs]
-    lo = np.concatenate([l[0] + o for l, o in zip(links, offsets)])
-    hi = np.concatenate([l[1] + o for l, o in zip(links, offsets)])
-    weight = np.concatenate([l[2] for l in links])
+    seg = np.concatenate([g.segments + o for g, o in zip(graphs, offsets)])
+    seg = seg[seg[:, 0] != seg[:, 1]]
+    # distinct undirected links lo < hi, with their lengths (pixels)
+    codes = np.unique(np.minimum(seg[:, 0], seg[:, 1]) * n + np.maximum(seg[:, 0], seg[:, 1]))
+    lo, hi = codes // n, codes % n
+    xy = np.concatenate([g.xy for g in graphs])
+    d = xy[lo] - xy[hi]
+    weight = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
     src = np.concatenate([np.asarray(s, dtype=np.int64) + o for s, o in zip(sources, offsets)])
     if len(src) == 0:
         return [np.zeros((0, g.num_points), dtype=bool) for g in graphs]
