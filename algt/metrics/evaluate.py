@@ -149,7 +149,7 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
             store((key, _score(*graphs(key))))
     else:
         # small chunks balance the uneven per-sample cost; each chunk is one round trip
-        chunk = max(1, len(keys) // (workers * 8))
+        chunk = max(1, len(keys) // (workers * 16))
         if "fork" in multiprocessing.get_all_start_methods():
             # workers inherit the loaded pickles and convert their own samples: only keys and
             # metric dicts cross process boundaries
