@@ -90,7 +90,8 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
     Args:
         gt_results, pred_results: ``R[city][split][sample_id] -> graph`` (from the safe loader).
         split: the split to score; every GT city must have it.
-        workers: processes (1 = in this process).
+        workers: processes (1 = in this process). Forked workers inherit the loaded pickles and
+            take samples in small chunks; the values are identical to ``workers=1``.
         progress: called with the number of samples just finished.
 
     A sample without prediction scores 0 everywhere (``missing``). A prediction that is not a
