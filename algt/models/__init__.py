@@ -9,7 +9,7 @@ backbone            pspnet+resnet50  a name of ``algt.models.backbone.list_backb
 encoder             None             PSPNet encoder resnet18/34/50/101/152 (pspnet* backbones;
                                      None: resnet50 for ``pspnet*``, resnet18 for ``pspnet-r18*``)
 output_stride       None             PSPNet encoder stride 8 (None: 8, the baseline) or 16 (4x
-                                     cheaper layer4, CPU)
+                                     cheaper layer4, CPU); efficientnet_lite0: 32 (None), 16, 8
 fusion_dim          None             channels of each projected feature in fused backbones (256)
 pretrained          False            ImageNet weights (torchvision download / lite0 wheel)
 weights_path        None             local state_dict of the torchvision ImageNet model

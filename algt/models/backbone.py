@@ -12,7 +12,7 @@ name                         features                                           
 ``pspnet-r18``               the same on ResNet-18                                   8
 ``resnet18``, ``resnet50``   torchvision ResNet layer4                               32
 ``vit_b_16``                 torchvision ViT-B/16 patch tokens (``image_size``)      16
-``efficientnet_lite0``       EfficientNet-Lite0 head features (1280 channels)        32
+``efficientnet_lite0``       EfficientNet-Lite0 head features (1280 channels)     32/16/8
 ``pspnet+resnet50``          F1 and F2 each projected by a 1x1 conv to               8
                              ``fusion_dim`` channels, F2 pooled to F1's size,
                              concatenated (2 * fusion_dim channels)
@@ -23,9 +23,9 @@ name                         features                                           
 Keyword options: ``pretrained`` (ImageNet weights via torchvision / the lite0 wheel),
 ``weights_path`` (a local state_dict of the torchvision ImageNet model instead of downloading;
 a fused backbone loads it into every encoder it fits, so all its encoders must share the
-architecture), ``image_size`` (vit_b_16 only: the input side in pixels), ``encoder`` and
-``output_stride`` (PSPNet-based only), ``fusion_dim`` (fused only). An option a backbone does not
-take is a ValueError.
+architecture), ``image_size`` (vit_b_16 only: the input side in pixels), ``encoder`` (PSPNet-based
+only), ``output_stride`` (PSPNet-based and ``efficientnet_lite0``), ``fusion_dim`` (fused only).
+An option a backbone does not take is a ValueError.
 """
 
 from __future__ import annotations
@@ -108,9 +108,9 @@ class ViTBackbone(Backbone):
 
 
 class EfficientNetLite0Backbone(Backbone):
-    def __init__(self, pretrained: bool = False, weights_path=None):
+    def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32):
         super().__init__()
-        self.body = EfficientNetLite0(pretrained, weights_path)
+        self.body = EfficientNetLite0(pretrained, weights_path, output_stride)
         self.num_channels = self.body.num_channels
         # inputs arrive ImageNet-normalised; the lite weights expect (x - 0.5) / 0.5
         mean, std = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
@@ -191,8 +191,8 @@ def vit_b_16(pretrained=False, weights_path=None, image_size=224):
 
 
 @register_backbone("efficientnet_lite0")
-def efficientnet_lite0(pretrained=False, weights_path=None):
-    return EfficientNetLite0Backbone(pretrained, weights_path)
+def efficientnet_lite0(pretrained=False, weights_path=None, output_stride=32):
+    return EfficientNetLite0Backbone(pretrained, weights_path, output_stride)
 
 
 @register_backbone("pspnet+resnet50")

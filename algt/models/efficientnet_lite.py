@@ -59,16 +59,25 @@ class MBConv(nn.Module):
 
 
 class EfficientNetLite0(nn.Module):
-    """images (B, 3, H, W) in (x - 0.5) / 0.5 scaling -> features (B, 1280, H/32, W/32)."""
+    """images (B, 3, H, W) in (x - 0.5) / 0.5 scaling -> features (B, 1280, H/os, W/os).
+
+    ``output_stride`` 32 (the classifier's), 16 or 8: the last one or two stride-2 stages run at
+    stride 1 instead (same weights, finer features for small CPU inputs).
+    """
 
     num_channels = 1280
 
-    def __init__(self, pretrained: bool = False, weights_path=None):
+    def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32):
         super().__init__()
+        if output_stride not in (8, 16, 32):
+            raise ValueError(f"efficientnet_lite0: output_stride must be 8, 16 or 32, got {output_stride}")
         self._conv_stem = SameConv2d(3, 32, 3, stride=2, bias=False)
         self._bn0 = nn.BatchNorm2d(32, eps=BN_EPS)
         blocks, cin = [], 32
-        for expand, kernel, stride, cout, repeats in LITE0_STAGES:
+        strided = [i for i, stage in enumerate(LITE0_STAGES) if stage[2] == 2]
+        unstrided = set(strided[len(strided) - {32: 0, 16: 1, 8: 2}[output_stride]:])
+        for s, (expand, kernel, stride, cout, repeats) in enumerate(LITE0_STAGES):
+            stride = 1 if s in unstrided else stride
             for i in range(repeats):
                 blocks.append(MBConv(cin, cout, expand, kernel, stride if i == 0 else 1))
                 cin = cout

@@ -67,3 +67,15 @@ def test_bad_names_and_options_are_clear_errors():
         create_backbone("resnet18", encoder="resnet50")
     with pytest.raises(ValueError, match="unknown encoder"):
         create_backbone("pspnet", encoder="resnet19")
+
+
+@torch.no_grad()
+def test_efficientnet_lite0_output_stride_keeps_the_pretrained_weights():
+    coarse = create_backbone("efficientnet_lite0", pretrained=True).eval()
+    fine = create_backbone("efficientnet_lite0", pretrained=True, output_stride=16).eval()
+    assert all(torch.equal(a, b) for a, b in zip(coarse.state_dict().values(), fine.state_dict().values()))
+    x = torch.randn(1, 3, 64, 64)
+    assert coarse(x)["features"].shape[-1] == 2 and fine(x)["features"].shape[-1] == 4
+    assert create_backbone("efficientnet_lite0", output_stride=8)(x)["features"].shape[-1] == 8
+    with pytest.raises(ValueError, match="output_stride must be 8, 16 or 32"):
+        create_backbone("efficientnet_lite0", output_stride=4)
