@@ -247,7 +247,9 @@ def _train_batches(cfg: Mapping, start_step: int, rank: int, world: int) -> Iter
         return iter(stream)
     if not data["train_dir"]:
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")
-    dataset = SampleDirDataset(data["train_dir"], rep, n, augment)
+    # the SDF target images are read only when a stage trains the regressor masks
+    masks = any({**cfg["loss"], **s["losses"]}["mask_weight"] > 0 for s in cfg["stages"])
+    dataset = SampleDirDataset(data["train_dir"], rep, n, augment, with_targets=masks)
     sampler = StepBatchSampler(len(dataset), int(data["batch_size"]), int(cfg["seed"]), start_step, rank, world)
     return iter(DataLoader(dataset, batch_sampler=sampler, collate_fn=collate_fn, num_workers=workers,
                            generator=g))
@@ -258,7 +260,7 @@ def build_val_loader(cfg: Mapping) -> DataLoader | None:
     data, m = cfg["data"], cfg["model"]
     rep, n = m["representation"], m["points"]
     if data["val_dir"]:
-        dataset = SampleDirDataset(data["val_dir"], rep, n)
+        dataset = SampleDirDataset(data["val_dir"], rep, n, with_targets=False)
     elif data["val_samples"]:
         from algt.data.synthetic import generate_samples
 

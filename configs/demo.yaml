@@ -1,37 +1,41 @@
-# Demo: trains something sensible in ~10-15 min on a 2-core CPU, from the synthetic stream.
-# A small pretrained CPU backbone (EfficientNet-Lite0, ImageNet weights from its PyPI wheel, no
-# download), 128 px input, a (2, 2, 64, 10) path predictor, one path stage (no PSPNet regressor:
-# it would cost most of the CPU budget). Validation on 24 synthetic eval samples.
-#   algt train --config configs/demo.yaml --out runs/demo
+# The demo (algt demo): trains on a 2-core CPU in about 15 minutes on the synthetic dataset.
+# A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
+# download) at output stride 16 on a 128 px view of the 512 context (8x8 tokens), a
+# (n_enc, n_dec, c, n_Q) = (2, 2, 128, 10) path predictor, polyline-20, one path stage (the
+# stacked PSPNet regressor costs ~3x per step on a CPU and did not learn faster at this scale).
+#   algt demo                                     (generates data/, trains, predicts, reports)
+#   algt train --config configs/demo.yaml data.train_dir=DIR data.val_dir=DIR --out runs/x
 model:
   backbone: efficientnet_lite0
+  output_stride: 16
   pretrained: true
   input_size: 128
   representation: polyline
   points: 20
-  hidden_dim: 64
+  hidden_dim: 128
   enc_layers: 2
   dec_layers: 2
   num_queries: 10
-  nheads: 4
+  nheads: 8
   dim_feedforward: 256
-  dropout: 0.1
-loss: {alpha: 5.0, beta: 1.0, mask_weight: 0.0}
+  dropout: 0.0
+# alpha 50: the control points are in [0, 1] of the ROI, so their MSE is small next to the BCE
+loss: {alpha: 50.0, beta: 1.0, mask_weight: 0.0}
+# p_min 0.3: after a short training the existence scores stay below 0.5 for true paths too
+postprocess: {p_min: 0.3, d_max: 8.0, curve_samples: 20}
 data:
-  stream: true
-  val_samples: 24
   batch_size: 8
   num_workers: 0
 train:
   lr: 5.0e-4
-  backbone_lr: 1.0e-4
+  backbone_lr: 2.0e-4
   warmup_steps: 50
-  grad_clip: 0.1
+  grad_clip: 1.0
   amp: none
   threads: 2
-  log_every: 10
-  val_every: 100
-  ckpt_every: 100
+  log_every: 20
+  val_every: 400
+  ckpt_every: 400
   best_metric: apls
 stages:
-  - {name: paths, steps: 300, losses: {}, freeze_regressor: false}
+  - {name: paths, steps: 1600, losses: {}, freeze_regressor: false}

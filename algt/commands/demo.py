@@ -36,6 +36,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true", help="the ~3 minute version")
     parser.add_argument("--config", default=None, help="training config (default configs/demo.yaml)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
+    parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")
+    parser.add_argument("--eval-samples", type=int, default=None, help="override the plan's eval split size")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, as for 'algt train'")
 
 
@@ -68,7 +70,7 @@ def predict_split(model, postprocess, eval_dir, batch_size: int = 8) -> dict:
     from algt.data.dataset import SampleDirDataset, collate_fn
     from algt.engine import predict_batch
 
-    dataset = SampleDirDataset(eval_dir)
+    dataset = SampleDirDataset(eval_dir, with_targets=False)
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_fn)
     out = {}
     for images, targets in track(loader, description="predict", transient=True):
@@ -99,6 +101,7 @@ def oracle_scores(annotations: dict, workers: int = 1):
 def train_and_evaluate(cfg: dict, out_dir, train_dir, eval_dir, console, workers: int = 1) -> dict:
     """Train ``cfg`` on ``train_dir``, predict and score ``eval_dir``; write the run's files."""
     import json
+    import shutil
 
     from algt.engine import fit
     from algt.graph.io import load_benchmark_pickle, save_benchmark_pickle
@@ -108,6 +111,7 @@ def train_and_evaluate(cfg: dict, out_dir, train_dir, eval_dir, console, workers
     steps = sum(s["steps"] for s in cfg["stages"])
     console.print(f"[bold]2/4 train[/]: {cfg['model']['backbone']} {cfg['model']['representation']}, "
                   f"{steps} steps of batch {cfg['data']['batch_size']} -> {out_dir / 'train'}")
+    shutil.rmtree(out_dir / "train", ignore_errors=True)  # a fresh run: no stale logs or checkpoints
     model = fit(cfg, out_dir / "train")
     postprocess = build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
     console.print("[bold]3/4 predict and evaluate[/] the eval split with the official metrics")
@@ -183,8 +187,8 @@ def run(args) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     config = args.config or str(configs_dir() / plan["config"])
     cfg = load_config(config, list(args.overrides))
-    train_dir, eval_dir = generate_data(out_dir / "data", plan["train_samples"], plan["eval_samples"],
-                                        args.workers, console)
+    train_dir, eval_dir = generate_data(out_dir / "data", args.train_samples or plan["train_samples"],
+                                        args.eval_samples or plan["eval_samples"], args.workers, console)
     result = train_and_evaluate(cfg, out_dir, train_dir, eval_dir, console, workers=args.workers)
     oracle = oracle_scores(result["annotations"], workers=args.workers)
     write_report(out_dir, result, oracle, eval_dir, console)

@@ -1,0 +1,8 @@
+# algt demo --quick: the demo configuration for a ~3 minute first look (weak by design).
+base: demo.yaml
+train:
+  val_every: 0
+  ckpt_every: 0
+  log_every: 10
+stages:
+  - {name: paths, steps: 250, losses: {}, freeze_regressor: false}

@@ -1,0 +1,29 @@
+import json
+
+from algt.cli import main
+from algt.graph.io import load_benchmark_pickle
+
+TINY = ["model.input_size=64", "model.hidden_dim=32", "model.dim_feedforward=64", "model.nheads=4",
+        "model.enc_layers=1", "model.dec_layers=1", "stages.0.steps=4", "data.batch_size=4",
+        "train.threads=1"]
+
+
+def test_quick_demo_pipeline_writes_the_whole_report(tmp_path, capsys):
+    out = tmp_path / "demo"
+    args = ["demo", "--quick", "--out", str(out), "--workers", "1", "--train-samples", "12", "--eval-samples", "6"]
+    assert main(args + TINY) == 0
+    for name in ("report.md", "metrics.json", "learning_curve.png", "qualitative.png", "submission.pickle",
+                 "train/config.yaml", "train/checkpoint-last.pt", "train/metrics.jsonl"):
+        assert (out / name).is_file(), name
+    assert len(list((out / "failures").glob("*.png"))) == 4
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"model", "oracle_polyline20"}
+    assert 0.9 < metrics["oracle_polyline20"]["overall"]["geo_recall"] <= 1.0
+    submission = load_benchmark_pickle(out / "submission.pickle")
+    annotations = load_benchmark_pickle(out / "data" / "eval" / "annotations.pickle")
+    assert {c: set(s["eval"]) for c, s in submission.items()} == {c: set(s["eval"]) for c, s in annotations.items()}
+    report = (out / "report.md").read_text()
+    assert "oracle polyline-20" in report and "GEO precision" in report
+    assert "demo done" in capsys.readouterr().out
+    # a second run reuses the generated data and the same config
+    assert main(args + TINY) == 0
