@@ -151,13 +151,21 @@ def array_reader(array: np.ndarray) -> WindowReader:
 
 def successor_subgraph(graph: nx.DiGraph, start: Hashable, radius: float) -> nx.DiGraph:
     """Nodes reachable from ``start`` along directed edges within path length ``radius`` px."""
-    dist = nx.single_source_dijkstra_path_length(graph, start, cutoff=radius, weight=_edge_length(graph))
-    return graph.subgraph(dist.keys()).copy()
+    return graph.subgraph(reach_distances(graph, start, radius).keys()).copy()
+
+
+def reach_distances(graph: nx.DiGraph, start: Hashable, radius: float) -> dict:
+    """``{node: path length px}`` of the nodes reachable from ``start`` within ``radius``, in
+    Dijkstra order (the nodes within a smaller radius come first, in the same order)."""
+    return nx.single_source_dijkstra_path_length(graph, start, cutoff=radius, weight=_edge_length(graph))
 
 
 def _edge_length(graph: nx.DiGraph):
+    node = graph.nodes
+
     def length(u, v, _data):
-        return float(np.linalg.norm(np.asarray(graph.nodes[u]["pos"]) - np.asarray(graph.nodes[v]["pos"])))
+        d = np.asarray(node[u]["pos"], dtype=np.float64) - np.asarray(node[v]["pos"], dtype=np.float64)
+        return math.sqrt(d.dot(d))  # = np.linalg.norm(d), without its overhead
     return length
 
 
@@ -212,22 +220,48 @@ def bfs_relabel(graph: nx.DiGraph, start: Hashable | None) -> nx.DiGraph:
 
 
 def sdf_from_mask(mask: np.ndarray) -> np.ndarray:
-    """Soft distance target from a lane mask (nonzero = centre line): 255*(1-min(d,20)/20), uint8."""
-    free = np.where(mask > 0, 0, 255).astype(np.uint8)
+    """Soft distance target from a lane mask (nonzero = centre line): 255*(1-min(d,20)/20), uint8.
+
+    The distance transform runs only on the bounding box of the lines grown by a margin: the
+    5x5 chamfer distance is at least the Chebyshev distance, so every pixel outside is >= 20 px
+    away (target 0), and a shortest chamfer path inside the box never leaves it.
+    """
+    out = np.zeros(mask.shape, np.uint8)
+    lines = (mask > 0).view(np.uint8)
+    x, y, w, h = cv2.boundingRect(lines)
+    if w == 0 or h == 0:
+        return out
+    m = int(SDF_CLIP_PX) + 2
+    x0, y0 = max(x - m, 0), max(y - m, 0)
+    x1, y1 = min(x + w + m, mask.shape[1]), min(y + h + m, mask.shape[0])
+    free = cv2.threshold(lines[y0:y1, x0:x1], 0, 255, cv2.THRESH_BINARY_INV)[1]
     dist = cv2.distanceTransform(free, cv2.DIST_L2, 5)
-    return np.round(255.0 * (1.0 - np.minimum(dist, SDF_CLIP_PX) / SDF_CLIP_PX)).astype(np.uint8)
+    # the same float32 operations as 255 * (1 - min(d, clip) / clip), in place
+    np.minimum(dist, SDF_CLIP_PX, out=dist)
+    np.divide(dist, SDF_CLIP_PX, out=dist)
+    np.subtract(1.0, dist, out=dist)
+    np.multiply(dist, 255.0, out=dist)
+    out[y0:y1, x0:x1] = np.round(dist, out=dist)
+    return out
 
 
 def draw_graph_mask(graph: nx.DiGraph, size: int = CONTEXT_SIZE, thickness: int = SDF_LINE_PX) -> np.ndarray:
     """Edges of ``graph`` (pos in output px) drawn as ``thickness``-px lines on a uint8 canvas."""
+    if graph.number_of_edges() == 0:
+        return np.zeros((size, size), dtype=np.uint8)
+    pos = graph.nodes
+    segments = np.array([(pos[u]["pos"][:2], pos[v]["pos"][:2]) for u, v in graph.edges], dtype=np.float64)
+    return draw_segments_mask(segments, size, thickness)
+
+
+def draw_segments_mask(segments: np.ndarray, size: int = CONTEXT_SIZE, thickness: int = SDF_LINE_PX) -> np.ndarray:
+    """Line segments (E, 2, 2) [[x0, y0], [x1, y1]] in output px drawn ``thickness`` px wide, uint8."""
     canvas = np.zeros((size, size), dtype=np.uint8)
-    shift = 4  # sub-pixel precision for cv2.line
-    for u, v in graph.edges:
-        p = np.round(np.asarray(graph.nodes[u]["pos"][:2]) * (1 << shift)).astype(np.int64)
-        q = np.round(np.asarray(graph.nodes[v]["pos"][:2]) * (1 << shift)).astype(np.int64)
-        if np.all(np.abs(np.concatenate([p, q])) < (1 << 30)):
-            cv2.line(canvas, tuple(int(a) for a in p), tuple(int(a) for a in q), 255, thickness,
-                     cv2.LINE_8, shift)
+    shift = 4  # sub-pixel precision
+    fixed = np.round(segments * (1 << shift))
+    fixed = fixed[np.all(np.abs(fixed) < (1 << 30), axis=(1, 2))].astype(np.int32)
+    if len(fixed):  # one polyline per segment: each drawn exactly as cv2.line draws it
+        cv2.polylines(canvas, list(fixed), False, 255, thickness, cv2.LINE_8, shift)
     return canvas
 
 
@@ -268,43 +302,57 @@ def extract_sample(
     drivable_reader: WindowReader,
     centerline_reader: WindowReader | None = None,
     min_nodes: int = 10,
+    accept: Callable[[nx.DiGraph], bool] | None = None,
 ) -> Sample | str:
     """Cut one sample at ``pose`` (world px, radians); return it, or the reason it is rejected.
 
     ``lane_graph`` is the world lane graph (pos in world px). The all-lanes SDF comes from the
     warped ``centerline_reader`` raster when given (real data), else from ``lane_graph`` itself.
-    Rejections: fewer than ``min_nodes`` nodes in the ROI. (The split rule is the caller's, see
-    :class:`SplitQuota`.)
+    Rejections: fewer than ``min_nodes`` nodes in the ROI, or ``accept(roi_graph)`` false (e.g.
+    :meth:`SplitQuota.accept`, asked before the costly images and targets are made).
     """
     m = ego_affine(*pose)
-    tree = successor_subgraph(lane_graph, ego_node, SUCCESSOR_RADIUS_PX)
-    roi_graph = crop_to_roi(graph_to_frame(tree, m, offset=ROI_OFFSET))
+    reach = reach_distances(lane_graph, ego_node, CONTEXT_RADIUS_PX)
+    tree = [n for n, d in reach.items() if d <= SUCCESSOR_RADIUS_PX]  # = the 300 px Dijkstra's order
+    roi_graph = crop_to_roi(graph_to_frame(lane_graph.subgraph(tree), m, offset=ROI_OFFSET))
     if roi_graph.number_of_nodes() < min_nodes:
         return f"only {roi_graph.number_of_nodes()} successor nodes in the ROI (need {min_nodes})"
+    if accept is not None and not accept(roi_graph):
+        return "rejected by accept()"
     roi_graph = bfs_relabel(roi_graph, ego_node)
 
-    context_tree = graph_to_frame(successor_subgraph(lane_graph, ego_node, CONTEXT_RADIUS_PX), m)
     if centerline_reader is not None:
         lanes = warp_window(centerline_reader, m, interpolation=cv2.INTER_NEAREST)
         sdf_context = sdf_from_mask(lanes)
     else:
-        sdf_context = sdf_from_graph(_window_graph(lane_graph, pose, m))
+        sdf_context = sdf_from_mask(draw_segments_mask(_window_segments(lane_graph, pose, m)))
     return Sample(
         sample_id=sample_id,
         rgb_context=warp_window(rgb_reader, m),
         sdf_context=sdf_context,
-        sdf_ego_context=sdf_from_graph(context_tree),
+        sdf_ego_context=sdf_from_mask(draw_segments_mask(_edge_segments(lane_graph, list(reach), m))),
         drivable=warp_window(drivable_reader, m, interpolation=cv2.INTER_NEAREST),
         graph=roi_graph,
     )
 
 
-def _window_graph(graph: nx.DiGraph, pose, m: np.ndarray) -> nx.DiGraph:
-    """The part of the world graph near the context crop, in context pixels."""
+def _edge_segments(graph: nx.DiGraph, nodes: list, m: np.ndarray) -> np.ndarray:
+    """Edges of the subgraph induced by ``nodes`` as segments (E, 2, 2) mapped through ``m``."""
+    index = {n: i for i, n in enumerate(nodes)}
+    xy = _apply(m, np.array([graph.nodes[n]["pos"][:2] for n in nodes], dtype=np.float64).reshape(-1, 2))
+    succ = graph.succ
+    pairs = [(i, index[v]) for n, i in index.items() for v in succ[n] if v in index]
+    if not pairs:
+        return np.zeros((0, 2, 2))
+    return xy[np.asarray(pairs)]
+
+
+def _window_segments(graph: nx.DiGraph, pose, m: np.ndarray) -> np.ndarray:
+    """Edges of the world graph near the context crop, as context-pixel segments (E, 2, 2)."""
     x, y = pose[:2]
     reach = CONTEXT_SIZE * 0.75 + 50
     near = [n for n, p in graph.nodes(data="pos") if abs(p[0] - x) < reach and abs(p[1] - y) < reach]
-    return graph_to_frame(graph.subgraph(near), m)
+    return _edge_segments(graph, near, m)
 
 
 class SplitQuota:

@@ -8,7 +8,6 @@ so a split can be written by several processes and still be byte-identical.
 
 from __future__ import annotations
 
-import copy
 import itertools
 import os
 from pathlib import Path
@@ -16,9 +15,8 @@ from typing import Iterator
 
 import numpy as np
 
-from algt.data.sample import (ROI_OFFSET, SUCCESSOR_RADIUS_PX, Sample, SplitQuota, array_reader,
-                              crop_to_roi, ego_affine, extract_sample, graph_to_frame, noisy_pose,
-                              sample_exists, successor_subgraph, write_annotations, write_sample)
+from algt.data.sample import (Sample, SplitQuota, array_reader, extract_sample, noisy_pose, sample_exists,
+                              write_annotations, write_sample)
 from algt.data.synthetic.render import centerline_raster, render_world
 from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
 from algt.data.synthetic.world import build_world
@@ -60,26 +58,15 @@ def world_samples(seed: int, split: str, world_index: int) -> Iterator[tuple[str
         quota = SplitQuota()
         for node in rng.permutation(np.asarray(world.ego_candidates)):
             pose = noisy_pose(world.lane_graph, int(node), rng)
-            if not _worth_extracting(world.lane_graph, int(node), pose, quota):
-                continue
             sid = sample_id(seed, split, world_index, made)
-            sample = extract_sample(sid, world.lane_graph, int(node), pose, **readers)
-            if isinstance(sample, str) or not quota.accept(sample.graph):
+            sample = extract_sample(sid, world.lane_graph, int(node), pose, accept=quota.accept, **readers)
+            if isinstance(sample, str):
                 continue
             yield style_name, sample
             made += 1
             if made == wanted:
                 return
     raise RuntimeError(f"world {world_index} (seed {seed}, {split}) gave only {made} of {wanted} samples")
-
-
-def _worth_extracting(lane_graph, node: int, pose, quota: SplitQuota, min_nodes: int = 10) -> bool:
-    """Cheap look at the ROI graph first: would ``extract_sample`` and ``quota`` accept it?
-
-    Rendering targets is most of a sample's cost, and most rejections are foreseeable."""
-    tree = successor_subgraph(lane_graph, node, SUCCESSOR_RADIUS_PX)
-    roi = crop_to_roi(graph_to_frame(tree, ego_affine(*pose), offset=ROI_OFFSET))
-    return roi.number_of_nodes() >= min_nodes and copy.copy(quota).accept(roi)
 
 
 def generate_samples(num_samples: int, seed: int, split: str = "train") -> Iterator[tuple[str, Sample]]:
