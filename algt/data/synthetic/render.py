@@ -111,6 +111,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
         _band(label, r.centre, r.half_width + verge_w[id(r)] + side_w[id(r)], SIDEWALK)
         if "right" in r.pockets:
             _band(label, r.pockets["right"].points[2:], r.lane_width / 2 + side_w[id(r)] + 2, SIDEWALK)
+        for ramp in r.ramps.values():
+            _band(label, ramp.points, r.lane_width / 2 + side_w[id(r)] + 2, SIDEWALK)
     for lot in world.parking:
         grown = lot.mean(0) + (lot - lot.mean(0)) * 1.08
         _poly(label, grown, SIDEWALK)
@@ -123,6 +125,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
         _band(label, r.centre, r.half_width, ROAD)
         if "right" in r.pockets:  # the widened road along a right-turn pocket
             _band(label, r.pockets["right"].points[1:], r.lane_width / 2 + 1, ROAD)
+        for ramp in r.ramps.values():
+            _band(label, ramp.points, r.lane_width / 2 + 1, ROAD)
     _fill_junctions(world, label)
     islands = []
     for r in world.roads:
@@ -274,6 +278,12 @@ def _paint_markings(world: World, rng, white, yellow, islands) -> None:
         for side, pocket in r.pockets.items():
             parent = r.lanes["ab"][0 if side == "left" else -1].points[-len(pocket.points):]
             _line(white, ((pocket.points + parent) / 2)[3:], 255, 2)
+        for ramp in r.ramps.values():  # solid edge lines; they open from the gore at the diverge
+            edge = _densify(ramp.points, 4.0)
+            n_edge = _normals(edge) * (w / 2 - 2)
+            keep = slice(int(0.12 * len(edge)), len(edge) - int(0.06 * len(edge)))
+            _line(white, (edge - n_edge)[keep], 255, 2)
+            _line(white, (edge + n_edge)[keep], 255, 2)
         if r.crosswalks:
             s = arc_length(r.centre)
             for j, at, sign in ((r.a, r.trim[0] - 12, 1), (r.b, s[-1] - r.trim[1] + 12, -1)):

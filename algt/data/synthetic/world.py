@@ -6,7 +6,10 @@ dropped, which leaves T-junctions and bends; some roads bow into curves of varie
 are offsets of the road centre line (right-hand traffic), trimmed back from each junction and
 joined across it by smooth cubic connector lanes (left / straight / right by US rules). Some roads
 open a turn pocket before a junction (a lane split): a left-turn lane into the median or a
-right-turn lane that widens the road. Lane centre lines are resampled to about
+right-turn lane that widens the road. Some avenues have a highway-style exit before a junction:
+the outermost lane diverges into a ramp that bends away from the road across the corner and merges
+into the cross street after the junction (an exit and an on-ramp in one; it replaces the right
+turn inside the junction). Lane centre lines are resampled to about
 13.3 px (2 m) node spacing, like the UrbanLaneGraph annotations.
 
 Everything here is geometry: :mod:`algt.data.synthetic.render` paints it.
@@ -33,7 +36,7 @@ class Lane:
 
     points: np.ndarray  # (L, 2) world px, in driving direction
     nodes: list[int] = field(default_factory=list)
-    kind: str = "road"  # "road" | "connector" | "pocket"
+    kind: str = "road"  # "road" | "connector" | "pocket" | "ramp"
 
 
 @dataclass
@@ -53,6 +56,7 @@ class Road:
     lanes: dict[str, list[Lane]] = field(default_factory=dict)
     trim: tuple[float, float] = (0.0, 0.0)  # setback at a and b (px of arc length)
     pockets: dict[str, Lane] = field(default_factory=dict)  # "left" / "right" turn lanes at the b end (ab)
+    ramps: dict[str, Lane] = field(default_factory=dict)  # exit ramp at the end of direction "ab" / "ba"
 
     base: np.ndarray | None = None  # (K, 2) centre line between the two setbacks
 
@@ -92,6 +96,7 @@ class World:
     def lanes(self) -> list[Lane]:
         out = [lane for r in self.roads for d in ("ab", "ba") for lane in r.lanes.get(d, [])]
         out += [p for r in self.roads for p in r.pockets.values()]
+        out += [p for r in self.roads for p in r.ramps.values()]
         return out + self.connectors
 
 
@@ -254,6 +259,42 @@ def _pocket(parent: np.ndarray, shift_px: float, rng: np.random.Generator) -> La
     return Lane(points=points, kind="pocket")
 
 
+EXIT_RAMP_SHARE = 0.3  # of the avenue approaches that could have one
+
+
+def _add_exit_ramps(incident: dict[int, list[Road]], rng: np.random.Generator) -> None:
+    """Highway-style exits: on avenue approaches with a straight and a right option, the outermost
+    lane diverges 9-11 nodes before the road ends into a ramp (smooth cubic) that merges into the
+    outermost lane of the road to the right 4-6 nodes after it starts."""
+    for j, inc in incident.items():
+        if len(inc) < 3:
+            continue
+        for r_in in inc:
+            direction = "ab" if r_in.b == j else "ba"
+            lanes_in = r_in.lanes.get(direction, [])
+            if (not r_in.avenue or len(lanes_in) < 2 or (direction == "ab" and "right" in r_in.pockets)
+                    or rng.random() >= EXIT_RAMP_SHARE):
+                continue
+            options = _turn_options(j, r_in, inc)
+            if "straight" not in options or "right" not in options:
+                continue
+            parent, target = lanes_in[-1].points, options["right"][1][-1].points
+            if len(parent) < 14 or len(target) < 10:
+                continue
+            i0 = len(parent) - int(rng.integers(9, 12))
+            i1 = int(rng.integers(4, 7))
+            curve = connector_curve(parent[i0], _direction_at(parent, i0), target[i1], _direction_at(target, i1))
+            points = _resample_spacing(curve)
+            points[0], points[-1] = parent[i0], target[i1]
+            r_in.ramps[direction] = Lane(points=points, kind="ramp")
+            r_in.ramps[direction].nodes = [i0, i1]  # indices into parent / target, replaced by node ids
+
+
+def _direction_at(points: np.ndarray, i: int) -> np.ndarray:
+    d = points[min(i + 1, len(points) - 1)] - points[max(i - 1, 0)]
+    return d / max(float(np.linalg.norm(d)), 1e-9)
+
+
 def _turn_type(delta: float, degree: int) -> str | None:
     if abs(delta) > math.radians(150):
         return None
@@ -262,32 +303,36 @@ def _turn_type(delta: float, degree: int) -> str | None:
     return "right" if delta > 0 else "left"
 
 
+def _turn_options(j: int, r_in: Road, incident: list[Road]) -> dict[str, tuple[Road, list[Lane]]]:
+    """``{"left" | "straight" | "right": (road, its lanes leaving j)}`` for lanes arriving on ``r_in``."""
+    lanes_in = r_in.lanes.get("ab" if r_in.b == j else "ba", [])
+    options: dict[str, tuple[Road, list[Lane]]] = {}
+    if not lanes_in:
+        return options
+    h_in = _heading(_end_direction(lanes_in[0].points, at_end=True))
+    for r_out in incident:
+        if r_out is r_in:
+            continue
+        lanes_out = r_out.lanes.get("ab" if r_out.a == j else "ba", [])
+        if not lanes_out:
+            continue
+        delta = _wrap(_heading(_end_direction(lanes_out[0].points, at_end=False)) - h_in)
+        kind = _turn_type(delta, len(incident))
+        if kind is not None and kind not in options:
+            options[kind] = (r_out, lanes_out)
+    return options
+
+
 def _connect_junction(j: int, incident: list[Road]) -> list[tuple[Lane, Lane]]:
     """Pairs (incoming lane, outgoing lane) joined across junction ``j``."""
-    def incoming(r: Road) -> list[Lane]:
-        return r.lanes.get("ab" if r.b == j else "ba", [])
-
-    def outgoing(r: Road) -> list[Lane]:
-        return r.lanes.get("ab" if r.a == j else "ba", [])
-
     pairs = []
     for r_in in incident:
-        lanes_in = incoming(r_in)
+        direction = "ab" if r_in.b == j else "ba"
+        lanes_in = r_in.lanes.get(direction, [])
         if not lanes_in:
             continue
         pockets = r_in.pockets if r_in.b == j else {}
-        h_in = _heading(_end_direction(lanes_in[0].points, at_end=True))
-        options: dict[str, tuple[Road, list[Lane]]] = {}
-        for r_out in incident:
-            if r_out is r_in:
-                continue
-            lanes_out = outgoing(r_out)
-            if not lanes_out:
-                continue
-            delta = _wrap(_heading(_end_direction(lanes_out[0].points, at_end=False)) - h_in)
-            kind = _turn_type(delta, len(incident))
-            if kind is not None and kind not in options:
-                options[kind] = (r_out, lanes_out)
+        options = _turn_options(j, r_in, incident)
         n = len(lanes_in)
         if "straight" in options:
             out = options["straight"][1]
@@ -295,7 +340,7 @@ def _connect_junction(j: int, incident: list[Road]) -> list[tuple[Lane, Lane]]:
                 pairs.append((lane, out[min(i, len(out) - 1)]))
             for k in range(n, len(out)):  # lane added after the junction: a split of the outermost
                 pairs.append((lanes_in[-1], out[k]))
-        if "right" in options:
+        if "right" in options and direction not in r_in.ramps:  # an exit ramp replaces the right turn
             pairs.append((pockets.get("right", lanes_in[-1]), options["right"][1][-1]))
         if "left" in options:
             pairs.append((pockets.get("left", lanes_in[0]), options["left"][1][0]))
@@ -320,6 +365,7 @@ def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
         incident.setdefault(r.b, []).append(r)
         _make_lanes(r)
         _add_pockets(r, rng)
+    _add_exit_ramps(incident, rng)
 
     graph = nx.DiGraph()
     counter = iter(range(10 ** 9))
@@ -346,6 +392,22 @@ def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
                 graph.add_node(n, pos=np.asarray(p, dtype=np.float64))
                 pocket.nodes.append(n)
             graph.add_edges_from(zip(pocket.nodes[:-1], pocket.nodes[1:]))
+
+    for j, inc in incident.items():
+        for r in inc:
+            direction = "ab" if r.b == j else "ba"
+            ramp = r.ramps.get(direction)
+            if ramp is None:
+                continue
+            target = _turn_options(j, r, inc)["right"][1][-1]
+            i0, i1 = ramp.nodes
+            ramp.nodes = [r.lanes[direction][-1].nodes[i0]]
+            for p in ramp.points[1:-1]:
+                n = next(counter)
+                graph.add_node(n, pos=np.asarray(p, dtype=np.float64))
+                ramp.nodes.append(n)
+            ramp.nodes.append(target.nodes[i1])
+            graph.add_edges_from(zip(ramp.nodes[:-1], ramp.nodes[1:]))
 
     connectors = []
     for j, inc in incident.items():

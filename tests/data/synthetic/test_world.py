@@ -62,3 +62,19 @@ def test_exact_pose_puts_ego_at_roi_bottom_centre_facing_up(world):
         assert step[1] < 0 and abs(step[0]) < 0.2 * abs(step[1])  # up, along the lane
         done += 1
     assert done >= 8
+
+
+def test_exit_ramps_diverge_from_one_lane_and_merge_into_another(world):
+    g = world.lane_graph
+    ramps = [lane for r in world.roads for lane in r.ramps.values()]
+    assert ramps, "seed 11 should have highway-style exits"
+    for ramp in ramps:
+        first, last = ramp.nodes[0], ramp.nodes[-1]
+        assert g.out_degree(first) >= 2 and g.in_degree(last) >= 2  # a diverge and a merge
+        assert all(g.has_edge(u, v) for u, v in zip(ramp.nodes[:-1], ramp.nodes[1:]))
+        assert np.allclose(g.nodes[first]["pos"], ramp.points[0]) and np.allclose(g.nodes[last]["pos"], ramp.points[-1])
+        d = np.diff(ramp.points, axis=0)
+        turn = np.abs(np.angle(np.exp(1j * np.diff(np.arctan2(d[:, 1], d[:, 0])))))
+        assert turn.max() < math.radians(40)  # a smooth curve, not a corner
+        assert 40 < math.degrees(abs(np.angle(np.exp(1j * (np.arctan2(d[-1, 1], d[-1, 0])
+                                                          - np.arctan2(d[0, 1], d[0, 0])))))) < 140
