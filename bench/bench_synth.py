@@ -1,6 +1,9 @@
 """Synthetic generation speed on one core: samples per second (world build + render amortised).
 
-    .venv/bin/python bench/bench_synth.py [--samples 192] [--split train]
+    .venv/bin/python bench/bench_synth.py [--samples 512] [--split train]
+
+The default is two whole train worlds: streaming consumes whole worlds, so a partial world would
+count its build + render cost against too few samples.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import cv2
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--samples", type=int, default=192)
+    parser.add_argument("--samples", type=int, default=512)
     parser.add_argument("--split", default="train")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
