@@ -173,28 +173,15 @@ def predict_batch(model: torch.nn.Module, postprocess: Callable, images: torch.T
 
 
 def pool_metrics(per_sample: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float]]:
-    """Per-sample metric dicts ``{sample_id: {...}}`` -> ``{"all": mean, city: mean, ...}``.
+    """Per-sample metric dicts ``{sample_id: {...}}`` -> ``{"all": ..., city: ...}``, pooled like
+    the benchmark: NaN-ignoring mean over each city's samples, then over the cities ("all")."""
+    from algt.metrics import pool_cities, pool_samples
 
-    The mean over ``all`` is over samples; each city's over its samples (the benchmark reports
-    both). Non-finite values (a metric undefined for a sample) are left out of the means.
-    """
-    from algt import metrics as metric_lib
-
-    pool = getattr(metric_lib, "pool_metrics", None)
-    groups: dict[str, list[Mapping[str, float]]] = {"all": list(per_sample.values())}
+    by_city: dict[str, dict] = {}
     for sid, m in per_sample.items():
-        groups.setdefault(city_of(sid), []).append(m)
-    out = {}
-    for name, items in groups.items():
-        if pool is not None:
-            out[name] = {k: float(v) for k, v in pool(items).items()}
-            continue
-        keys = sorted({k for m in items for k in m})
-        out[name] = {}
-        for k in keys:
-            vals = [float(m[k]) for m in items if k in m and math.isfinite(float(m[k]))]
-            out[name][k] = float(np.mean(vals)) if vals else float("nan")
-    return out
+        by_city.setdefault(city_of(sid), {})[sid] = m
+    per_city = {city: pool_samples(samples) for city, samples in by_city.items()}
+    return {"all": pool_cities(per_city), **per_city}
 
 
 def evaluate(model: torch.nn.Module, postprocess: Callable, loader: Iterable, device: torch.device,

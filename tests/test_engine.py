@@ -174,3 +174,16 @@ def test_ddp_two_cpu_processes_end_identical(sample_dir, tmp_path):
         changed |= not torch.equal(a[name], init[name])
     assert changed
     assert load_checkpoint(out / "checkpoint-last.pt")["step"] == 2
+
+
+def test_validation_pools_like_the_benchmark():
+    from algt.engine import pool_metrics
+    from algt.metrics import METRIC_NAMES
+
+    def metrics(v):
+        return {k: v for k in METRIC_NAMES}
+
+    pooled = pool_metrics({"austin_1": metrics(1.0), "miami_1": metrics(0.0), "miami_2": metrics(0.0),
+                           "miami_3": metrics(float("nan"))})
+    assert pooled["miami"]["apls"] == 0.0 and pooled["austin"]["apls"] == 1.0
+    assert pooled["all"]["apls"] == 0.5  # mean over cities, not over samples (which would be 1/3)
