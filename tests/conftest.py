@@ -14,6 +14,18 @@ def shared_dir() -> Path:
     return Path(os.environ.get("ALGT_SHARED", REPO.parent / "shared"))
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Tests run torch on one thread: on 2 threads CPU convs slow down ~20x as soon as another
+    process shares the cores (OpenMP spinning), and the tests' tensors are small anyway."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def shared() -> Path:
     path = shared_dir()

@@ -7,14 +7,6 @@ from algt.graph.curves import encode_path, to_normalised
 from algt.models import MODEL_DEFAULTS, build_criterion, build_model, build_postprocess, num_control_points
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 TINY = {"backbone": "pspnet-r18", "input_size": 64, "feature_size": 4, "hidden_dim": 32, "enc_layers": 1,
         "dec_layers": 1, "num_queries": 4, "nheads": 4, "dim_feedforward": 64, "dropout": 0.0}
 

@@ -4,14 +4,6 @@ import torch
 from algt.models.backbone import create_backbone, list_backbones
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 SIZE = 32  # tiny input: stride-32 backbones give 1x1 maps, so batch 2 (BatchNorm needs > 1 value)
 
 EXPECTED_STRIDE = {"pspnet": 8, "pspnet-r18": 8, "resnet18": 32, "resnet50": 32, "vit_b_16": 16,

@@ -7,14 +7,6 @@ from algt.models.criterion import SetCriterion
 from algt.models.matcher import HungarianMatcher
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 
 def fixed_batch(seed=0, n_cp=6):
     g = torch.Generator().manual_seed(seed)

@@ -11,15 +11,6 @@ from algt.models.backbone import create_backbone
 from algt.models.weights import WeightsUnavailableError
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """CPU convs on 2 threads slow down ~20x when other processes share the cores (OpenMP spinning)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture
 def no_internet(monkeypatch, tmp_path):
     def refuse(*args, **kwargs):
