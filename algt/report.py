@@ -12,21 +12,9 @@ import networkx as nx
 import numpy as np
 
 from algt.graph import CONTEXT_SIZE, ROI_SIZE
+from algt.metrics.core import METRIC_LABELS
 
-__all__ = ["METRIC_LABELS", "metrics_table", "plot_learning_curve", "qualitative_grid"]
-
-# Every metric under its true name (the benchmark's example script prints TOPO precision as
-# "GEO Precision"; we do not).
-METRIC_LABELS = {
-    "topo_precision": "TOPO precision",
-    "topo_recall": "TOPO recall",
-    "geo_precision": "GEO precision",
-    "geo_recall": "GEO recall",
-    "apls": "APLS",
-    "sda@20": "SDA@20",
-    "sda@50": "SDA@50",
-    "iou": "Graph IoU",
-}
+__all__ = ["metrics_table", "plot_learning_curve", "qualitative_grid"]
 
 
 def _fmt(value) -> str:

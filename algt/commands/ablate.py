@@ -47,7 +47,7 @@ def run(args) -> int:
 
     from algt.commands.demo import PLANS, configs_dir, generate_data, train_and_evaluate
     from algt.config import load_config
-    from algt.report import METRIC_LABELS
+    from algt.metrics import METRIC_LABELS
 
     console = Console()
     plan = PLANS["quick" if args.quick else "full"]

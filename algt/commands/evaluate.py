@@ -15,11 +15,6 @@ examples:
   algt evaluate pred.pickle gt.pickle --split eval --json scores.json --workers 2
 """
 
-_LABELS = {
-    "topo_precision": "TOPO Precision", "topo_recall": "TOPO Recall",
-    "geo_precision": "GEO Precision", "geo_recall": "GEO Recall", "apls": "APLS",
-    "sda@20": "SDA@20", "sda@50": "SDA@50", "iou": "Graph IoU",
-}
 
 
 def add_arguments(parser) -> None:
@@ -40,7 +35,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from algt.graph.io import atomic_write_bytes, load_benchmark_pickle
-    from algt.metrics import METRIC_NAMES, evaluate_submission
+    from algt.metrics import METRIC_LABELS, METRIC_NAMES, evaluate_submission
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
@@ -62,7 +57,7 @@ def run(args) -> int:
         table.add_column(city, justify="right")
     table.add_column("overall", justify="right", style="bold")
     for m in METRIC_NAMES:
-        table.add_row(_LABELS[m], *(fmt(result.per_city[c][m]) for c in result.per_city),
+        table.add_row(METRIC_LABELS[m], *(fmt(result.per_city[c][m]) for c in result.per_city),
                       fmt(result.overall[m]))
     out = Console()
     out.width = max(out.width, 132)  # 9 columns of 6-decimal numbers stay readable

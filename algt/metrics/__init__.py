@@ -8,12 +8,13 @@
 """
 
 from ._arrays import GraphArrays, graph_arrays
-from .core import METRIC_NAMES, degenerate_reason, evaluate_arrays, evaluate_graph
+from .core import METRIC_LABELS, METRIC_NAMES, degenerate_reason, evaluate_arrays, evaluate_graph
 from .pooling import nan_counts, pool_cities, pool_samples
 from .evaluate import SubmissionResult, evaluate_submission
 
 __all__ = [
     "METRIC_NAMES",
+    "METRIC_LABELS",
     "GraphArrays",
     "graph_arrays",
     "evaluate_graph",

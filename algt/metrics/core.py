@@ -10,12 +10,19 @@ from .geo_topo import geo_topo_metrics
 from .iou import graph_iou
 from .sda import split_detection_accuracy
 
-__all__ = ["METRIC_NAMES", "evaluate_arrays", "evaluate_graph", "degenerate_reason"]
+__all__ = ["METRIC_NAMES", "METRIC_LABELS", "evaluate_arrays", "evaluate_graph", "degenerate_reason"]
 
 #: The metric keys, in the order the benchmark reports them.
 METRIC_NAMES = (
     "topo_precision", "topo_recall", "geo_precision", "geo_recall", "apls", "sda@20", "sda@50", "iou",
 )
+# Every metric under its true name (the benchmark's example script prints TOPO precision as
+# "GEO Precision"; algt does not).
+METRIC_LABELS = {
+    "topo_precision": "TOPO Precision", "topo_recall": "TOPO Recall",
+    "geo_precision": "GEO Precision", "geo_recall": "GEO Recall", "apls": "APLS",
+    "sda@20": "SDA@20", "sda@50": "SDA@50", "iou": "Graph IoU",
+}
 
 
 def degenerate_reason(pred: GraphArrays) -> str | None:

@@ -23,7 +23,7 @@ def test_quick_demo_pipeline_writes_the_whole_report(tmp_path, capsys):
     annotations = load_benchmark_pickle(out / "data" / "eval" / "annotations.pickle")
     assert {c: set(s["eval"]) for c, s in submission.items()} == {c: set(s["eval"]) for c, s in annotations.items()}
     report = (out / "report.md").read_text()
-    assert "oracle polyline-20" in report and "GEO precision" in report
+    assert "oracle polyline-20" in report and "GEO Precision" in report
     assert "demo done" in capsys.readouterr().out
     # a second run reuses the generated data and the same config
     assert main(args + TINY) == 0
