@@ -8,10 +8,9 @@ import os
 from pathlib import Path
 from typing import Mapping, Sequence
 
-import networkx as nx
 import numpy as np
 
-from algt.graph import CONTEXT_SIZE, ROI_SIZE
+from algt.graph import ROI_OFFSET, ROI_SIZE
 from algt.metrics.core import METRIC_LABELS
 
 __all__ = ["metrics_table", "plot_learning_curve", "qualitative_grid"]
@@ -77,18 +76,6 @@ def plot_learning_curve(metrics_jsonl: str | os.PathLike, out_png: str | os.Path
     plt.close(fig)
 
 
-def _draw_graph(ax, graph: nx.DiGraph, colour: str, offset: float) -> None:
-    for u, v in graph.edges:
-        if u == v:
-            continue
-        p = np.asarray(graph.nodes[u]["pos"])[:2] + offset
-        q = np.asarray(graph.nodes[v]["pos"])[:2] + offset
-        ax.plot([p[0], q[0]], [p[1], q[1]], "-", color=colour, lw=1.6)
-    if graph.number_of_nodes():
-        xy = np.array([np.asarray(p)[:2] for _, p in graph.nodes(data="pos")]) + offset
-        ax.scatter(xy[:, 0], xy[:, 1], s=5, c=colour, zorder=3)
-
-
 def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title: str = "") -> None:
     """Grid in the style of the method's figure: one column per sample; rows = ground truth,
     aggregated prediction, raw proposals (opacity = score). Each item has ``rgb_context``
@@ -100,9 +87,9 @@ def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from algt.viz import darken_context
+    from algt.viz import darken_context, draw_graph
 
-    o = (CONTEXT_SIZE - ROI_SIZE) // 2
+    o = ROI_OFFSET
     cols = len(items)
     fig, axes = plt.subplots(3, cols, figsize=(2.6 * cols, 8.0), dpi=100, squeeze=False)
     for c, item in enumerate(items):
@@ -117,8 +104,8 @@ def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title
             ax.set_yticks([])
             if c == 0:
                 ax.set_ylabel(name, fontsize=10)
-        _draw_graph(axes[0, c], item["gt"], "lime", o)
-        _draw_graph(axes[1, c], item["graph"], "deepskyblue", o)
+        draw_graph(axes[0, c], item["gt"], "lime")
+        draw_graph(axes[1, c], item["graph"], "deepskyblue")
         for pts, score in zip(item["proposals"], item["scores"]):
             pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2) + o
             axes[2, c].plot(pts[:, 0], pts[:, 1], "-", color="orange", lw=1.8, alpha=float(np.clip(score, 0, 1)))

@@ -12,11 +12,10 @@ from typing import Sequence
 import networkx as nx
 import numpy as np
 
-from algt.graph import CONTEXT_SIZE, ROI_SIZE
+from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 
-__all__ = ["darken_context", "render_prediction"]
+__all__ = ["darken_context", "draw_graph", "render_prediction"]
 
-ROI_OFFSET = (CONTEXT_SIZE - ROI_SIZE) // 2
 
 
 def darken_context(rgb_context: np.ndarray, factor: float = 0.45) -> np.ndarray:
@@ -27,7 +26,8 @@ def darken_context(rgb_context: np.ndarray, factor: float = 0.45) -> np.ndarray:
     return out.clip(0, 255).astype(np.uint8)
 
 
-def _draw_graph(ax, graph: nx.DiGraph, colour: str) -> None:
+def draw_graph(ax, graph: nx.DiGraph, colour: str) -> None:
+    """Edges (arrows) and nodes of a graph in ROI pixels, on axes showing the 512 context."""
     o = ROI_OFFSET
     for u, v in graph.edges:
         if u == v:
@@ -58,9 +58,9 @@ def render_prediction(path: str | os.PathLike, rgb_context: np.ndarray, proposal
     for pts, score in zip(proposals, scores):
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2) + ROI_OFFSET
         axes[0].plot(pts[:, 0], pts[:, 1], "-", color="orange", lw=2, alpha=float(np.clip(score, 0, 1)))
-    _draw_graph(axes[1], graph, "deepskyblue")
+    draw_graph(axes[1], graph, "deepskyblue")
     if gt is not None:
-        _draw_graph(axes[2], gt, "lime")
+        draw_graph(axes[2], gt, "lime")
     ego = np.array([ROI_SIZE / 2, ROI_SIZE - 1.0]) + ROI_OFFSET
     for ax in axes:
         ax.plot(*ego, marker="^", color="red", markersize=7)

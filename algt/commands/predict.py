@@ -58,7 +58,7 @@ def read_context_image(path: str):
     import cv2
     import numpy as np
 
-    from algt.graph import CONTEXT_SIZE, ROI_SIZE
+    from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path}: image not found")
@@ -74,7 +74,7 @@ def read_context_image(path: str):
     if rgb.shape[:2] == (CONTEXT_SIZE, CONTEXT_SIZE):
         return rgb, None
     if rgb.shape[:2] == (ROI_SIZE, ROI_SIZE):
-        o = (CONTEXT_SIZE - ROI_SIZE) // 2
+        o = ROI_OFFSET
         context = np.zeros((CONTEXT_SIZE, CONTEXT_SIZE, 3), dtype=np.uint8)
         context[o:o + ROI_SIZE, o:o + ROI_SIZE] = rgb
         return context, (f"note: {path} is a {ROI_SIZE}x{ROI_SIZE} ROI crop; padded with black to the "

@@ -37,7 +37,7 @@ import cv2
 import networkx as nx
 import numpy as np
 
-from algt.graph import CONTEXT_SIZE, ROI_SIZE
+from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 from algt.graph.io import GraphFileError, atomic_write_bytes, load_graph_pickle, save_benchmark_pickle
 
 __all__ = [
@@ -64,7 +64,6 @@ __all__ = [
 ]
 
 EGO_CONTEXT_XY = (CONTEXT_SIZE / 2, CONTEXT_SIZE / 2 + ROI_SIZE / 2 - 1)  # (256, 383)
-ROI_OFFSET = (CONTEXT_SIZE - ROI_SIZE) // 2  # 128: ROI = context[128:384, 128:384]
 SDF_CLIP_PX = 20.0
 SDF_LINE_PX = 3
 SUCCESSOR_RADIUS_PX = 300.0

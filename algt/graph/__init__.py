@@ -7,5 +7,6 @@ facing up (towards y = 0).
 
 ROI_SIZE = 256
 CONTEXT_SIZE = 512
+ROI_OFFSET = (CONTEXT_SIZE - ROI_SIZE) // 2  # 128: the ROI is context[128:384, 128:384]
 EGO_ROI_XY = (128.0, 255.0)
 METRES_PER_PIXEL = 0.15

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from algt.cli import main
-from algt.data.sample import FILE_KINDS, ROI_OFFSET, list_samples, read_sample
+from algt.data.sample import FILE_KINDS, list_samples, read_sample
+from algt.graph import ROI_OFFSET
 from algt.data.synthetic import STYLES, SyntheticStream, generate_samples, write_split
 from algt.graph.io import load_benchmark_pickle, load_graph_pickle
 
