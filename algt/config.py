@@ -41,6 +41,7 @@ def _defaults() -> dict:
             "val_samples": 0,         # >0 and no val_dir: validate on this many synthetic eval samples
             "batch_size": 8,          # per process
             "num_workers": 0,         # DataLoader workers for train_dir (the stream runs in-process)
+            "cache": False,           # keep train_dir/val_dir items (in the model's view) in memory
             "augment": {
                 "enabled": True,
                 "brightness": 0.2,    # multiplicative jitter, +-

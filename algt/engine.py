@@ -224,19 +224,21 @@ class _ListDataset(torch.utils.data.Dataset):
 def _train_batches(cfg: Mapping, start_step: int, rank: int, world: int) -> Iterator:
     data, m = cfg["data"], cfg["model"]
     rep, n = m["representation"], m["points"]
+    view = (m["input_crop"], m["input_size"])
     augment = data["augment"] if data["augment"]["enabled"] else None
     g = torch.Generator().manual_seed(int(cfg["seed"]))  # keeps DataLoader seeding off the global RNG
     workers = int(data["num_workers"])
     if data["stream"]:
         stream = SyntheticStreamDataset(int(cfg["seed"]), data["stream_split"], rep, n, augment, rank=rank,
                                         world_size=world, batch_size=int(data["batch_size"]),
-                                        start_step=start_step)
+                                        start_step=start_step, view=view)
         return iter(stream)
     if not data["train_dir"]:
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")
     # the SDF target images are read only when a stage trains the regressor masks
     masks = any({**cfg["loss"], **s["losses"]}["mask_weight"] > 0 for s in cfg["stages"])
-    dataset = SampleDirDataset(data["train_dir"], rep, n, augment, with_targets=masks)
+    dataset = SampleDirDataset(data["train_dir"], rep, n, augment, with_targets=masks, view=view,
+                               cache=bool(data["cache"]))
     sampler = StepBatchSampler(len(dataset), int(data["batch_size"]), int(cfg["seed"]), start_step, rank, world)
     return iter(DataLoader(dataset, batch_sampler=sampler, collate_fn=collate_fn, num_workers=workers,
                            generator=g))
@@ -246,13 +248,14 @@ def build_val_loader(cfg: Mapping) -> DataLoader | None:
     """Validation loader from ``data.val_dir`` or ``data.val_samples`` synthetic val samples (or None)."""
     data, m = cfg["data"], cfg["model"]
     rep, n = m["representation"], m["points"]
+    view = (m["input_crop"], m["input_size"])
     if data["val_dir"]:
-        dataset = SampleDirDataset(data["val_dir"], rep, n, with_targets=False)
+        dataset = SampleDirDataset(data["val_dir"], rep, n, with_targets=False, view=view, cache=bool(data["cache"]))
     elif data["val_samples"]:
         from algt.data.synthetic import generate_samples
 
         samples = generate_samples(int(data["val_samples"]), seed=int(cfg["seed"]), split="eval")
-        dataset = _ListDataset([sample_to_item(s, rep, n) for _, s in samples])
+        dataset = _ListDataset([sample_to_item(s, rep, n, view=view, with_sdf=False) for _, s in samples])
     else:
         return None
     return DataLoader(dataset, batch_size=int(data["batch_size"]), shuffle=False, collate_fn=collate_fn,

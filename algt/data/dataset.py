@@ -2,11 +2,13 @@
 
 One item is ``(image, target)``:
 
-* ``image``: float32 tensor (3, 512, 512) in [0, 1], the RGB context crop;
+* ``image``: float32 tensor (3, 512, 512) in [0, 1], the RGB context crop, or, with a ``view``
+  ``(input_crop, input_size)``, the model's view of it (:func:`algt.models.algt.model_view`:
+  (3, s, s)), made before augmentation so that it is cheap at a small model input;
 * ``target``: dict with ``points`` float32 (K, n_cp, 2), the K maximal GT paths in the model's
   representation, normalised to [0, 1] of the ROI (``x / 256``, ``y / 256``); ``sdf_context`` and
-  ``sdf_ego_context`` float32 (512, 512) in [0, 1] (PNG / 255); ``graph`` (the GT DiGraph, ROI
-  pixels) and ``sample_id``.
+  ``sdf_ego_context`` float32 (512, 512) in [0, 1] (PNG / 255; in the same view as the image);
+  ``graph`` (the GT DiGraph, ROI pixels) and ``sample_id``.
 
 The batch order depends only on ``(seed, step, rank)`` (:class:`StepBatchSampler`, and the stream
 adapter :class:`SyntheticStreamDataset`), so a resumed run sees the same batches as an uninterrupted
@@ -67,13 +69,22 @@ def augment_image(image: torch.Tensor, cfg: Mapping, rng: np.random.Generator) -
     return image.clamp_(0.0, 1.0)
 
 
+View = tuple  # (input_crop, input_size) of the model (algt.models.algt.model_view); None values: no-op
+
+
 def sample_to_item(sample: Sample, representation: str, n: int | None, augment: Mapping | None = None,
-                   rng: np.random.Generator | None = None) -> tuple[torch.Tensor, dict]:
-    """A :class:`Sample` -> ``(image, target)`` (module docstring); augmented if ``augment`` is on."""
+                   rng: np.random.Generator | None = None, view: View | None = None,
+                   with_sdf: bool = True) -> tuple[torch.Tensor, dict]:
+    """A :class:`Sample` -> ``(image, target)`` (module docstring): in the model's ``view`` if given,
+    then augmented if ``augment`` is on; without the SDF targets if not ``with_sdf``."""
+    from algt.models.algt import model_view
+
     rgb = np.asarray(sample.rgb_context)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] != rgb.shape[1]:
         raise ValueError(f"sample {sample.sample_id}: expected an RGB context image (512, 512, 3), got {rgb.shape}")
     image = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255.0)
+    crop, size = view if view is not None else (None, None)
+    image = model_view(image, crop, size)
     if augment is not None and augment.get("enabled", True):
         image = augment_image(image, augment, rng if rng is not None else np.random.default_rng())
     if n is None:  # the representation's default, as in algt.graph.curves.encode_path
@@ -83,11 +94,12 @@ def sample_to_item(sample: Sample, representation: str, n: int | None, augment: 
     points = np.stack(paths) if paths else np.zeros((0, n_cp, 2))
     target = {
         "points": torch.from_numpy(points.astype(np.float32)),
-        "sdf_context": torch.from_numpy(np.asarray(sample.sdf_context, dtype=np.float32) / 255.0),
-        "sdf_ego_context": torch.from_numpy(np.asarray(sample.sdf_ego_context, dtype=np.float32) / 255.0),
         "graph": sample.graph,
         "sample_id": sample.sample_id,
     }
+    for key in ("sdf_context", "sdf_ego_context") if with_sdf else ():
+        sdf = torch.from_numpy(np.asarray(getattr(sample, key), dtype=np.float32) / 255.0)
+        target[key] = model_view(sdf, crop, size)
     return image, target
 
 
@@ -95,11 +107,15 @@ class SampleDirDataset(Dataset):
     """Samples of one directory (synthetic or prepared real, :func:`algt.data.sample.read_sample`).
 
     Indexed by ``i`` or by ``(i, augment_seed)`` (what :class:`StepBatchSampler` yields): the seed
-    fixes the augmentation of that draw, whichever worker process loads it.
+    fixes the augmentation of that draw, whichever worker process loads it. ``view``: the model's
+    ``(input_crop, input_size)`` (items come in its view). ``cache``: keep every item, before
+    augmentation, in memory after its first read (4 * 3 * s * s bytes per image of side s, plus the
+    SDFs when read: 2 * 4 * s * s), so later epochs decode no PNG.
     """
 
     def __init__(self, root: str | os.PathLike, representation: str = "polyline", n: int = 20,
-                 augment: Mapping | None = None, with_targets: bool = True):
+                 augment: Mapping | None = None, with_targets: bool = True, view: View | None = None,
+                 cache: bool = False):
         self.root = os.fspath(root)
         self.ids = list_samples(root)
         if not self.ids:
@@ -107,15 +123,24 @@ class SampleDirDataset(Dataset):
         self.representation, self.n = representation, n
         self.augment = augment
         self.with_targets = with_targets
+        self.view = view
+        self._cache: dict[int, tuple[torch.Tensor, dict]] | None = {} if cache else None
 
     def __len__(self) -> int:
         return len(self.ids)
 
     def __getitem__(self, index) -> tuple[torch.Tensor, dict]:
         i, seed = index if isinstance(index, tuple) else (index, None)
-        sample = read_sample(self.root, self.ids[i], with_targets=self.with_targets)
-        augment = self.augment if seed is not None else None
-        return sample_to_item(sample, self.representation, self.n, augment, np.random.default_rng(seed))
+        item = self._cache.get(i) if self._cache is not None else None
+        if item is None:
+            sample = read_sample(self.root, self.ids[i], with_targets=self.with_targets)
+            item = sample_to_item(sample, self.representation, self.n, view=self.view, with_sdf=self.with_targets)
+            if self._cache is not None:
+                self._cache[i] = item
+        image, target = item
+        if self.augment is not None and self.augment.get("enabled", True) and seed is not None:
+            image = augment_image(image.clone(), self.augment, np.random.default_rng(seed))
+        return image, dict(target)
 
 
 class StepBatchSampler(Sampler):
@@ -164,11 +189,12 @@ class SyntheticStreamDataset(IterableDataset):
 
     def __init__(self, seed: int, split: str = "train", representation: str = "polyline", n: int | None = 20,
                  augment: Mapping | None = None, rank: int = 0, world_size: int = 1, batch_size: int = 8,
-                 start_step: int = 0):
+                 start_step: int = 0, view: View | None = None):
         self.seed, self.split = seed, split
         self.representation, self.n, self.augment = representation, n, augment
         self.rank, self.world_size = rank, world_size
         self.batch_size, self.start_step = batch_size, start_step
+        self.view = view
 
     def samples(self, start: int) -> Iterator[tuple[int, Sample]]:
         """``(draw, sample)`` of this rank's sequence from draw ``start`` on."""
@@ -191,13 +217,13 @@ class SyntheticStreamDataset(IterableDataset):
         batch = []
         for draw, sample in self.samples(self.start_step * self.batch_size):
             rng = np.random.default_rng(_mix(self.seed, self.rank, draw, 2))
-            batch.append(sample_to_item(sample, self.representation, self.n, self.augment, rng))
+            batch.append(sample_to_item(sample, self.representation, self.n, self.augment, rng, self.view))
             if len(batch) == self.batch_size:
                 yield collate_fn(batch)
                 batch = []
 
 
 def collate_fn(batch: list[tuple[torch.Tensor, dict]]) -> tuple[torch.Tensor, list[dict]]:
-    """Stack the images (B, 3, 512, 512); keep the targets as a list of dicts (K_i varies)."""
+    """Stack the images (B, 3, s, s); keep the targets as a list of dicts (K_i varies)."""
     images, targets = zip(*batch)
     return torch.stack(images), list(targets)

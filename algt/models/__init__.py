@@ -14,8 +14,10 @@ fusion_dim          None             channels of each projected feature in fused
 pretrained          False            ImageNet weights (torchvision download / lite0 wheel)
 weights_path        None             local state_dict of the torchvision ImageNet model
                                      (``--backbone-weights``), instead of downloading
-input_size          None             side the images are resized to inside the model (None: as
-                                     given); masks come out at this size
+input_crop          None             side (px) of the central part of the 512 context the model
+                                     sees (256 = the ROI alone; None: the whole context)
+input_size          None             side the (cropped) images are resized to inside the model
+                                     (None: as given); masks come out at this size
 feature_size        None             features adaptively pooled to this side before the
                                      transformer (None: as the backbone gives them)
 representation      polyline         polyline | bezier
@@ -27,11 +29,16 @@ num_queries         10               n_Q
 nheads              8                attention heads
 dim_feedforward     1024             transformer feed-forward width
 dropout             0.1              transformer dropout
+aux_loss            False            DETR's auxiliary losses: the heads also decode every earlier
+                                     decoder layer, each matched and weighted like the last
 =================== ================ ===========================================================
 
 ``loss:`` section (``LOSS_DEFAULTS``): ``alpha`` 5.0 (control-point L1 in the matching cost,
 MSE in the loss), ``beta`` 1.0 (existence), ``mask_weight`` 1.0 (BCE of each regressor mask);
 a weight of 0 skips its term (stages: masks only = alpha = beta = 0; paths only = mask_weight 0).
+``match_alpha`` / ``match_beta`` (None: ``alpha`` / ``beta``, the method's cost) weight the matching
+cost on its own: with a large ``alpha`` (the MSE of [0, 1] points is small) the summed L1 would
+otherwise outweigh the existence term and the matching would ignore which query is confident.
 
 ``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
 (``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier), and
@@ -39,7 +46,8 @@ a weight of 0 skips its term (stages: masks only = alpha = beta = 0; paths only 
 "representation": cfg["model"]["representation"]})``.
 
 Model contract (``algt.models.algt``): ``model(images)`` with images (B, 3, H, W) float RGB in [0, 1]
-(the 512x512 context crops; resized to input_size and ImageNet-normalised inside) returns
+(the 512x512 context crops; the central input_crop resized to input_size and ImageNet-normalised
+inside, or images already in that view, ``algt.models.algt.model_view``) returns
 ``pred_logits`` (B, Q), ``pred_points`` (B, Q, n_cp, 2) in [0, 1] of the ROI (x/256, y/256) and, when
 ``model.has_regressor``, ``context_mask``/``ego_mask`` logits (B, 1, s, s) over the context crop
 (s = input_size or H). ``model.forward_masks(images)`` runs only the regressor;
@@ -67,6 +75,7 @@ MODEL_DEFAULTS = {
     "fusion_dim": None,
     "pretrained": False,
     "weights_path": None,
+    "input_crop": None,
     "input_size": None,
     "feature_size": None,
     "representation": "polyline",
@@ -78,9 +87,10 @@ MODEL_DEFAULTS = {
     "nheads": 8,
     "dim_feedforward": 1024,
     "dropout": 0.1,
+    "aux_loss": False,
 }
 
-LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0}
+LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None}
 
 POSTPROCESS_DEFAULTS = {"representation": "polyline", "p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX,
                         "curve_samples": 20}
@@ -110,12 +120,13 @@ def build_model(cfg: dict | None = None):
     from algt.models.algt import ALGT
 
     cfg = resolve(cfg, MODEL_DEFAULTS, "model")
-    for key in ("input_size", "feature_size"):
+    for key in ("input_crop", "input_size", "feature_size"):
         if cfg[key] is not None and (not isinstance(cfg[key], int) or cfg[key] < 1):
             raise ValueError(f"model.{key} must be a positive integer or null, got {cfg[key]!r}")
     return ALGT(backbone.build(cfg), transformer.build(cfg), position_encoding.build(cfg),
                 num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
-                input_size=cfg["input_size"], feature_size=cfg["feature_size"])
+                input_size=cfg["input_size"], feature_size=cfg["feature_size"], input_crop=cfg["input_crop"],
+                aux_loss=bool(cfg["aux_loss"]))
 
 
 def build_criterion(cfg: dict | None = None):

@@ -1,13 +1,17 @@
 """The ALGT model (backbone -> DETR path predictor) and its post-processing.
 
-``ALGT.forward(images)``: images (B, 3, H, W) float RGB in [0, 1] (the 512x512 context crops),
-resized to ``input_size`` and ImageNet-normalised inside. Returns
+``ALGT.forward(images)``: images (B, 3, H, W) float RGB in [0, 1]: the 512x512 context crops, which
+the model turns into its view (:func:`model_view`: the central ``input_crop`` px, resized to
+``input_size``), or images already in that view (side = the view's side, e.g. from a dataset built
+with the same view). ImageNet-normalised inside. Returns
 
 - ``pred_logits`` (B, Q): existence logits (sigmoid -> probability the query is a real path),
 - ``pred_points`` (B, Q, n_cp, 2): control points in normalised ROI coordinates
   (x / 256, y / 256), in [0, 1],
 - with the ego-lane regressor (``model.has_regressor``): ``context_mask`` and ``ego_mask``
-  (B, 1, s, s) logits over the whole context crop, s = ``input_size`` (or H).
+  (B, 1, s, s) logits over the model's view of the context, s = its side;
+- with ``aux_loss``: ``aux_outputs``, a list (one per decoder layer but the last) of dicts with
+  that layer's ``pred_logits`` and ``pred_points`` (DETR's auxiliary decoding losses).
 """
 
 from __future__ import annotations
@@ -25,19 +29,49 @@ from algt.models.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
 from algt.models.position_encoding import PositionEncodingSine
 from algt.models.transformer import Transformer
 
-__all__ = ["ALGT", "PostProcess"]
+__all__ = ["ALGT", "PostProcess", "model_view", "view_side"]
+
+
+def view_side(side: int, input_crop: int | None, input_size: int | None) -> int:
+    """Side (px) of the model's view of a context crop of side ``side``."""
+    return input_size or (min(input_crop, side) if input_crop else side)
+
+
+def model_view(images: torch.Tensor, input_crop: int | None, input_size: int | None) -> torch.Tensor:
+    """The model's view of context crops: (..., H, H) -> (..., s, s), s = :func:`view_side`.
+
+    The central ``input_crop`` x ``input_crop`` px (the context's centre is the ROI's: 256 keeps
+    exactly the ROI), then resized to ``input_size`` (bilinear, antialiased). Works on images
+    (B, 3, H, H) or (3, H, H) and on masks (B, 1, H, H) or (H, H); an input whose side is already
+    the view's is returned as is. ROI-normalised coordinates do not depend on the view.
+    """
+    side = images.shape[-1]
+    target = view_side(side, input_crop, input_size)
+    if side == target:
+        return images
+    if input_crop and side > input_crop:
+        lo = (side - input_crop) // 2
+        images = images[..., lo:lo + input_crop, lo:lo + input_crop]
+    if images.shape[-1] != target:
+        shape = images.shape
+        flat = images.reshape(-1, 1, *shape[-2:]) if images.dim() != 4 else images
+        flat = F.interpolate(flat, size=(target, target), mode="bilinear", align_corners=False, antialias=True)
+        images = flat.reshape(*shape[:-2], target, target)
+    return images
 
 
 class ALGT(nn.Module):
     def __init__(self, backbone: Backbone, transformer: Transformer, position_encoding: PositionEncodingSine,
                  num_queries: int = 10, num_control_points: int = 20, input_size: int | None = None,
-                 feature_size: int | None = None):
+                 feature_size: int | None = None, input_crop: int | None = None, aux_loss: bool = False):
         super().__init__()
         dim = transformer.decoder_norm.normalized_shape[0]
         self.backbone = backbone
         self.transformer = transformer
         self.position_encoding = position_encoding
         self.input_size = input_size
+        self.input_crop = input_crop
+        self.aux_loss = aux_loss
         self.feature_size = feature_size
         self.num_control_points = num_control_points
         self.input_proj = nn.Conv2d(backbone.num_channels, dim, kernel_size=1)
@@ -57,10 +91,9 @@ class ALGT(nn.Module):
             raise ValueError(f"ALGT expects images (B, 3, H, W) RGB in [0, 1], got shape {tuple(images.shape)}")
         if not images.is_floating_point():
             raise ValueError(f"ALGT expects float images in [0, 1], got dtype {images.dtype}")
-        if self.input_size and tuple(images.shape[-2:]) != (self.input_size, self.input_size):
-            images = F.interpolate(images, size=(self.input_size, self.input_size), mode="bilinear",
-                                   align_corners=False, antialias=True)
-        return (images - self.mean) / self.std
+        if images.shape[-2] != images.shape[-1]:
+            raise ValueError(f"ALGT expects square images, got shape {tuple(images.shape)}")
+        return (model_view(images, self.input_crop, self.input_size) - self.mean) / self.std
 
     def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         out = self.backbone(self._prepare(images))
@@ -71,9 +104,14 @@ class ALGT(nn.Module):
         pos = self.position_encoding(src)
         batch = src.shape[0]
         queries = self.query_embed.weight.unsqueeze(0).expand(batch, -1, -1)
-        hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries)
-        out["pred_logits"] = self.exist_head(hs).squeeze(-1)
-        out["pred_points"] = self.points_head(hs).sigmoid().view(batch, -1, self.num_control_points, 2)
+        # (n_dec, B, Q, c): every decoder layer's output; the heads are shared across layers
+        hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries,
+                              all_layers=self.aux_loss)
+        logits = self.exist_head(hs).squeeze(-1)
+        points = self.points_head(hs).sigmoid().view(*hs.shape[:-1], self.num_control_points, 2)
+        out["pred_logits"], out["pred_points"] = logits[-1], points[-1]
+        if self.aux_loss and self.training:
+            out["aux_outputs"] = [{"pred_logits": a, "pred_points": b} for a, b in zip(logits[:-1], points[:-1])]
         return out
 
     def forward_masks(self, images: torch.Tensor) -> dict[str, torch.Tensor]:

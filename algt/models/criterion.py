@@ -9,7 +9,9 @@ Terms (each a scalar tensor; a term whose weight is 0 is not computed and not re
   against ``sdf_context`` / ``sdf_ego_context`` (H, W) in [0, 1], resized to s x s (bilinear,
   antialiased); only when the outputs contain the mask and every target contains its SDF.
 
-``loss = alpha * loss_points + beta * loss_exist + mask_weight * (loss_context_mask + loss_ego_mask)``.
+``loss = alpha * loss_points + beta * loss_exist + mask_weight * (loss_context_mask + loss_ego_mask)``,
+plus, when the outputs hold ``aux_outputs`` (the earlier decoder layers), ``alpha * loss_points_i +
+beta * loss_exist_i`` for each of them, each layer matched on its own (as DETR).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ class SetCriterion(nn.Module):
         total = None
         if "pred_logits" in outputs and (self.alpha or self.beta):
             losses.update(self._path_losses(outputs, targets))
+            for i, aux in enumerate(outputs.get("aux_outputs") or []):
+                losses.update({f"{k}_{i}": v for k, v in self._path_losses(aux, targets).items()})
         if self.mask_weight:
             for key, target_key in _MASKS:
                 if key in outputs and targets and all(target_key in t for t in targets):
@@ -46,7 +50,8 @@ class SetCriterion(nn.Module):
         weights = {"loss_points": self.alpha, "loss_exist": self.beta,
                    "loss_context_mask": self.mask_weight, "loss_ego_mask": self.mask_weight}
         for name, value in losses.items():
-            total = weights[name] * value if total is None else total + weights[name] * value
+            weight = weights[name.rstrip("0123456789").rstrip("_")]
+            total = weight * value if total is None else total + weight * value
         if total is None:
             raise ValueError("SetCriterion has nothing to compute: all weights are 0 or the outputs/targets "
                              "lack the terms they weight (masks need sdf_context/sdf_ego_context targets)")
@@ -82,7 +87,8 @@ class SetCriterion(nn.Module):
 
 
 def build(cfg: dict) -> SetCriterion:
-    """cfg: the ``loss`` section (alpha, beta, mask_weight); alpha and beta also weight the matching cost."""
+    """cfg: the ``loss`` section (alpha, beta, mask_weight; match_alpha, match_beta weight the matching cost,
+    None = alpha, beta)."""
     from algt.models import matcher
 
     return SetCriterion(matcher.build(cfg), alpha=cfg["alpha"], beta=cfg["beta"], mask_weight=cfg["mask_weight"])

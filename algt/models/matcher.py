@@ -50,4 +50,7 @@ class HungarianMatcher(nn.Module):
 
 
 def build(cfg: dict) -> HungarianMatcher:
-    return HungarianMatcher(alpha=cfg["alpha"], beta=cfg["beta"])
+    """cfg: the ``loss`` section; ``match_alpha``/``match_beta`` (None: the loss's alpha/beta, the method's cost)."""
+    alpha = cfg["alpha"] if cfg.get("match_alpha") is None else cfg["match_alpha"]
+    beta = cfg["beta"] if cfg.get("match_beta") is None else cfg["match_beta"]
+    return HungarianMatcher(alpha=alpha, beta=beta)

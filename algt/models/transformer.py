@@ -39,7 +39,9 @@ class DecoderLayer(nn.TransformerDecoderLayer):
 
 
 class Transformer(nn.Module):
-    """src (B, N, c) tokens, pos (B or 1, N, c), queries (B, Q, c) -> decoder output (B, Q, c)."""
+    """src (B, N, c) tokens, pos (B or 1, N, c), queries (B, Q, c) -> decoder output (1, B, Q, c),
+    or with ``all_layers`` every decoder layer's output (n_dec, B, Q, c), each through the final
+    LayerNorm (DETR's auxiliary losses)."""
 
     def __init__(self, dim: int = 128, nheads: int = 8, enc_layers: int = 4, dec_layers: int = 4,
                  dim_feedforward: int = 1024, dropout: float = 0.1):
@@ -52,14 +54,17 @@ class Transformer(nn.Module):
             if p.dim() > 1:
                 nn.init.xavier_uniform_(p)
 
-    def forward(self, src: torch.Tensor, pos: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+    def forward(self, src: torch.Tensor, pos: torch.Tensor, queries: torch.Tensor,
+                all_layers: bool = False) -> torch.Tensor:
         memory = src
         for layer in self.encoder:
             memory = layer(memory, pos)
-        out = queries
+        out, outputs = queries, []
         for layer in self.decoder:
             out = layer(out, memory, pos)
-        return self.decoder_norm(out)
+            if all_layers:
+                outputs.append(self.decoder_norm(out))
+        return torch.stack(outputs) if all_layers else self.decoder_norm(out)[None]
 
 
 def build(cfg: dict) -> Transformer:

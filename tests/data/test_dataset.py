@@ -65,3 +65,38 @@ def test_missing_and_bad_files_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="no complete samples"):
         (tmp_path / "empty").mkdir()
         SampleDirDataset(tmp_path / "empty")
+
+
+def test_view_is_the_models_crop_and_resize(tmp_path):
+    from algt.models.algt import model_view
+
+    sample = make_sample("a_0", 1)
+    full, t_full = sample_to_item(sample, "polyline", 20)
+    roi, t_roi = sample_to_item(sample, "polyline", 20, view=(256, None))
+    assert roi.shape == (3, 256, 256) and torch.equal(roi, full[:, 128:384, 128:384])  # the ROI itself
+    assert torch.equal(t_roi["points"], t_full["points"])  # ROI-normalised: independent of the view
+    small, t_small = sample_to_item(sample, "polyline", 20, view=(320, 80))
+    assert small.shape == (3, 80, 80) and t_small["sdf_context"].shape == (80, 80)
+    torch.testing.assert_close(small, model_view(full[None], 320, 80)[0])
+    _, no_sdf = sample_to_item(sample, "polyline", 20, with_sdf=False)
+    assert "sdf_context" not in no_sdf and "sdf_ego_context" not in no_sdf
+
+
+def test_cache_reads_each_sample_once_and_keeps_it_unaugmented(tmp_path):
+    ids = write_samples(tmp_path, 2)
+    aug = {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.0, "blur_prob": 0.0,
+           "blur_sigma": 0.0, "noise_std": 0.05, "enabled": True}
+    cached = SampleDirDataset(tmp_path, augment=aug, with_targets=False, view=(None, 64), cache=True)
+    plain = SampleDirDataset(tmp_path, augment=aug, with_targets=False, view=(None, 64))
+    first = cached[(0, 7)][0]
+    for path in tmp_path.glob(f"{ids[0]}-*"):
+        path.unlink()  # a second read of sample 0 would now fail: the cache must serve it
+    again, target = cached[(0, 7)]
+    assert torch.equal(first, again)
+    torch.testing.assert_close(plain[(1, 7)][0], cached[(1, 7)][0])  # a cached item = a fresh one
+    other = cached[(0, 8)][0]
+    assert not torch.equal(first, other)  # another draw, another augmentation of the same cached image
+    assert torch.equal(cached[0][0], cached[0][0]) and cached[0][0].shape == (3, 64, 64)
+    assert "sdf_context" not in target
+    with pytest.raises(FileNotFoundError):
+        plain[0]

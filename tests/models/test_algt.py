@@ -101,3 +101,45 @@ def test_tiny_model_fits_one_sample():
     matched = criterion.matcher(out, [target, target])[0][0]
     error_px = (out["pred_points"][0, matched[0]] - target["points"][0]).norm(dim=-1).mean() * 256
     assert error_px < 10.0  # pixels of the 256 px ROI; the untrained model is ~60 px off
+
+
+def test_input_crop_views_the_context_centre():
+    from algt.models.algt import model_view
+
+    torch.manual_seed(0)
+    model = build_model({**TINY, "backbone": "resnet18", "feature_size": None, "input_crop": 256,
+                         "input_size": 64}).eval()
+    context = torch.rand(2, 3, 512, 512)
+    view = model_view(context, 256, 64)
+    assert view.shape == (2, 3, 64, 64)
+    # the model's own view of the context, and the same view made beforehand, give the same output
+    with torch.no_grad():
+        a, b = model(context), model(view)
+    torch.testing.assert_close(a["pred_points"], b["pred_points"])
+    # only the central 256 px matter: changing the outside margin changes nothing
+    outside = context.clone()
+    outside[..., :100, :] = 0.0
+    with torch.no_grad():
+        torch.testing.assert_close(model(outside)["pred_logits"], a["pred_logits"])
+    assert torch.equal(model_view(context, 256, None), context[..., 128:384, 128:384])
+
+
+def test_aux_loss_decodes_every_decoder_layer():
+    torch.manual_seed(0)
+    cfg = {**TINY, "backbone": "resnet18", "feature_size": None, "dec_layers": 3, "aux_loss": True}
+    model = build_model(cfg)
+    out = model(torch.rand(2, 3, 64, 64))
+    assert len(out["aux_outputs"]) == 2
+    assert all(a["pred_points"].shape == out["pred_points"].shape for a in out["aux_outputs"])
+    gt = torch.tensor(to_normalised(encode_path(np.array([[128.0, 255.0], [128.0, 0.0]]), "polyline", 20)),
+                     dtype=torch.float32)[None]
+    targets = [{"points": gt}, {"points": gt[:0]}]
+    criterion = build_criterion({"alpha": 2.0, "beta": 1.0, "mask_weight": 0.0})
+    losses = criterion(out, targets)
+    assert {"loss_points_0", "loss_exist_0", "loss_points_1", "loss_exist_1"} <= set(losses)
+    expected = sum(w * losses[f"{k}{s}"] for k, w in (("loss_points", 2.0), ("loss_exist", 1.0))
+                   for s in ("", "_0", "_1"))
+    torch.testing.assert_close(losses["loss"], expected)
+    losses["loss"].backward()
+    assert model.query_embed.weight.grad is not None
+    assert "aux_outputs" not in model.eval()(torch.rand(1, 3, 64, 64))  # inference decodes the last layer only

@@ -58,3 +58,18 @@ def test_matcher_rejects_mismatched_control_points():
     outputs = {"pred_logits": torch.zeros(1, 2), "pred_points": torch.rand(1, 2, 3, 2)}
     with pytest.raises(ValueError, match="control points"):
         HungarianMatcher()(outputs, [{"points": torch.rand(1, 4, 2)}])
+
+
+def test_matching_weights_apart_from_the_loss_weights():
+    from algt.models import matcher
+
+    # two near-duplicate queries: query 0 is 0.02 closer to the GT, query 1 is far more confident
+    gt = torch.full((1, 4, 2), 0.5)
+    points = torch.stack([gt[0] + 0.005, gt[0] + 0.01])[None]  # (1, 2, 4, 2)
+    outputs = {"pred_logits": torch.tensor([[-3.0, 3.0]]), "pred_points": points}
+    targets = [{"points": gt}]
+    method = matcher.build({"alpha": 50.0, "beta": 1.0})  # the loss's weights: geometry decides
+    assert method(outputs, targets)[0][0].tolist() == [0]
+    apart = matcher.build({"alpha": 50.0, "beta": 1.0, "match_alpha": 1.0, "match_beta": None})
+    assert (apart.alpha, apart.beta) == (1.0, 1.0)
+    assert apart(outputs, targets)[0][0].tolist() == [1]  # comparable terms: the confident one
