@@ -68,6 +68,7 @@ def _defaults() -> dict:
             "best_metric": "apls",    # validation metric that selects checkpoint-best.pt
             "best_mode": "max",       # max | min
             "threads": 0,             # torch.set_num_threads (0: leave as is)
+            "channels_last": False,   # channels-last weights and activations (faster convolutions on a CPU)
         },
         "stages": [
             {"name": "paths", "steps": 1000, "losses": {}, "freeze_regressor": False, "lr_scale": 1.0},

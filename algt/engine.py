@@ -349,6 +349,8 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
     np.random.seed(seed)
     torch.manual_seed(seed)  # the same initial weights on every rank
     model = models.build_model(dict(cfg["model"])).to(device)
+    if tcfg["channels_last"]:
+        model = model.to(memory_format=torch.channels_last)
     postprocess = models.build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
     optimizer = build_optimizer(model, tcfg)
     stages = list(cfg["stages"])

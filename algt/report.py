@@ -80,8 +80,9 @@ def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title
     """Grid in the style of the method's figure: one column per sample; rows = ground truth,
     aggregated prediction, raw proposals (opacity = score). Each item has ``rgb_context``
     (512, 512, 3), ``gt`` and ``graph`` (DiGraphs in ROI px), ``proposals`` [(L, 2) ROI px],
-    ``scores`` and optionally ``label``. Panels show the context with the ROI outlined and the
-    region outside it darkened."""
+    ``scores`` and optionally ``label`` and ``gt_image`` (an ROI-sized picture of the ground
+    truth, drawn instead of ``gt`` when the GT exists only as an overlay). Panels show the context
+    with the ROI outlined and the region outside it darkened."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,7 +105,10 @@ def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title
             ax.set_yticks([])
             if c == 0:
                 ax.set_ylabel(name, fontsize=10)
-        draw_graph(axes[0, c], item["gt"], "lime")
+        if item.get("gt_image") is not None:
+            axes[0, c].imshow(np.asarray(item["gt_image"]), extent=(o, o + ROI_SIZE, o + ROI_SIZE, o))
+        else:
+            draw_graph(axes[0, c], item["gt"], "lime")
         draw_graph(axes[1, c], item["graph"], "deepskyblue")
         for pts, score in zip(item["proposals"], item["scores"]):
             pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2) + o

@@ -1,6 +1,7 @@
 """Training and inference speed of the demo and the paper-default configs on this machine.
 
-Prints, per config: training samples/s (forward + loss + backward + AdamW step), inference ms per
+Prints, per config: training samples/s (forward + loss + backward + AdamW step, on images in the
+model's view as the data pipeline makes them, channels-last if the config says so), inference ms per
 crop at batch 1 and 16, peak resident memory (ru_maxrss), model FLOPs per sample (forward,
 torch.utils.flop_counter) and the utilisation those FLOPs imply of this CPU's matmul peak, measured
 in the same run (a large float32 matmul).
@@ -35,15 +36,16 @@ def matmul_peak_flops(n: int = 2048, repeats: int = 5) -> float:
     return 2 * n**3 / best
 
 
-def fake_batch(batch: int, n_cp: int, with_masks: bool):
+def fake_batch(batch: int, n_cp: int, with_masks: bool, side: int = 512):
+    """Random training images (B, 3, side, side), as the data pipeline gives them in the model's view."""
     g = torch.Generator().manual_seed(0)
-    images = torch.rand(batch, 3, 512, 512, generator=g)
+    images = torch.rand(batch, 3, side, side, generator=g)
     targets = []
     for _ in range(batch):
         t = {"points": torch.rand(3, n_cp, 2, generator=g)}
         if with_masks:
-            t["sdf_context"] = torch.rand(512, 512, generator=g)
-            t["sdf_ego_context"] = torch.rand(512, 512, generator=g)
+            t["sdf_context"] = torch.rand(side, side, generator=g)
+            t["sdf_ego_context"] = torch.rand(side, side, generator=g)
         targets.append(t)
     return images, targets
 
@@ -60,6 +62,7 @@ def bench_config(path: Path, steps: int, batch: int, peak: float) -> None:
     from algt import models
     from algt.config import load_config
     from algt.engine import build_optimizer
+    from algt.models.algt import view_side
 
     cfg = load_config(path, ["model.pretrained=false"])  # weights do not change the speed
     model = models.build_model(dict(cfg["model"]))
@@ -68,8 +71,11 @@ def bench_config(path: Path, steps: int, batch: int, peak: float) -> None:
     criterion = models.build_criterion({**cfg["loss"], **stage["losses"]})
     if model.has_regressor and stage["freeze_regressor"]:
         model.set_regressor_trainable(False)
+    if cfg["train"]["channels_last"]:
+        model = model.to(memory_format=torch.channels_last)
     optimizer = build_optimizer(model, cfg["train"])
-    images, targets = fake_batch(batch, n_cp, model.has_regressor)
+    side = view_side(512, cfg["model"]["input_crop"], cfg["model"]["input_size"])
+    images, targets = fake_batch(batch, n_cp, model.has_regressor, side)
     params = sum(p.numel() for p in model.parameters())
 
     def train_step():
@@ -81,8 +87,8 @@ def bench_config(path: Path, steps: int, batch: int, peak: float) -> None:
 
     train_s = timed(train_step, steps)
     model.eval()
-    with torch.no_grad():
-        one = images[:1]
+    with torch.no_grad():  # inference from whole 512 context crops, as algt predict gives them
+        one = torch.rand(1, 3, 512, 512)
         sixteen = torch.rand(16, 3, 512, 512)
         infer1 = timed(lambda: model(one), max(steps, 3))
         infer16 = timed(lambda: model(sixteen), 1)

@@ -5,4 +5,4 @@ train:
   ckpt_every: 0
   log_every: 10
 stages:
-  - {name: paths, steps: 250, losses: {}, freeze_regressor: false}
+  - {name: paths, steps: 600, losses: {}, freeze_regressor: false}

@@ -1,14 +1,18 @@
-# The demo (algt demo): trains on a 2-core CPU in about 15 minutes on the synthetic dataset.
+# The demo (algt demo): trains on a 2-core CPU in about 11 minutes on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
-# download) at output stride 16 on a 128 px view of the 512 context (8x8 tokens), a
-# (n_enc, n_dec, c, n_Q) = (2, 2, 128, 10) path predictor, polyline-20, one path stage (the
-# stacked PSPNet regressor costs ~3x per step on a CPU and did not learn faster at this scale).
+# download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
+# tokens), a (n_enc, n_dec, c, n_Q) = (2, 2, 128, 10) path predictor with DETR's auxiliary losses,
+# polyline-20, one path stage (the stacked PSPNet regressor costs ~3x per step on a CPU and did
+# not learn faster at this scale). Items are made in the model's view and cached in memory, and
+# the weights are channels-last: ~5 steps/s of batch 8 on 2 cores.
 #   algt demo                                     (generates data/, trains, predicts, reports)
 #   algt train --config configs/demo.yaml data.train_dir=DIR data.val_dir=DIR --out runs/x
 model:
   backbone: efficientnet_lite0
   output_stride: 16
   pretrained: true
+  frozen_stages: 3        # stem + stages 1-3 frozen: no backward pass at high resolution
+  input_crop: 256         # the ROI alone, at 2 context px per model px (the whole 512 context: 4 px)
   input_size: 128
   representation: polyline
   points: 20
@@ -19,13 +23,17 @@ model:
   nheads: 8
   dim_feedforward: 256
   dropout: 0.0
+  aux_loss: true
 # alpha 50: the control points are in [0, 1] of the ROI, so their MSE is small next to the BCE
-loss: {alpha: 50.0, beta: 1.0, mask_weight: 0.0}
+# match_alpha 2: the summed L1 cost then weighs about as much as the existence term (alpha 50 would
+# make the matching purely geometric, and near-duplicate queries would swap the GT between steps)
+loss: {alpha: 50.0, beta: 1.0, mask_weight: 0.0, match_alpha: 2.0}
 # p_min 0.3: after a short training the existence scores stay below 0.5 for true paths too
 postprocess: {p_min: 0.3, d_max: 8.0, curve_samples: 20}
 data:
   batch_size: 8
   num_workers: 0
+  cache: true             # items in the 128 px view kept in memory (~0.6 GB): no PNG decoding after epoch 1
 train:
   lr: 5.0e-4
   backbone_lr: 2.0e-4
@@ -33,9 +41,10 @@ train:
   grad_clip: 1.0
   amp: none
   threads: 2
+  channels_last: true
   log_every: 20
-  val_every: 400
-  ckpt_every: 400
+  val_every: 1000
+  ckpt_every: 1000
   best_metric: apls
 stages:
-  - {name: paths, steps: 1600, losses: {}, freeze_regressor: false}
+  - {name: paths, steps: 3000, losses: {}, freeze_regressor: false}

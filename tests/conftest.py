@@ -6,8 +6,13 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
+
+# property tests draw the same examples on every run (CI must not depend on a random draw)
+settings.register_profile("algt", derandomize=True)
+settings.load_profile("algt")
 
 
 def shared_dir() -> Path:

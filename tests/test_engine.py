@@ -112,6 +112,22 @@ def test_resume_matches_an_uninterrupted_run(sample_dir, tmp_path):
     assert final["step"] == 6 and final["config"] == cfg
 
 
+def test_resume_with_the_demo_speed_options(sample_dir, tmp_path):
+    """In-memory cache, channels-last weights, auxiliary losses, frozen stages: resume stays exact."""
+    cfg = tiny_cfg(sample_dir, "data.augment.enabled=true", "data.cache=true", "train.channels_last=true",
+                   "model.aux_loss=true", "model.dec_layers=2", "model.frozen_stages=3", "train.ckpt_every=2",
+                   "stages.0.steps=4")
+    full = fit(cfg, tmp_path / "full", progress=False)
+    fit(cfg, tmp_path / "killed", stop_after=3, progress=False)
+    resumed = fit(cfg, tmp_path / "killed", resume=tmp_path / "killed" / "checkpoint-last.pt", progress=False)
+    stem = full.backbone.body._conv_stem.weight
+    assert stem.is_contiguous(memory_format=torch.channels_last) and not stem.requires_grad
+    for (name, a), b in zip(full.state_dict().items(), resumed.state_dict().values()):
+        assert torch.equal(a, b), name
+    logged = [json.loads(line) for line in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
+    assert all("loss_points_0" in r for r in logged if r["kind"] == "train")
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(sample_dir, tmp_path, monkeypatch):
     from algt import models
 

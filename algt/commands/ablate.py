@@ -24,9 +24,10 @@ REPRESENTATION_VARIANTS = {
 # Backbones small enough for a CPU run at demo scale (the paper's resnet50 / vit_b_16 /
 # pspnet+resnet50 are in configs/paper/ for GPUs).
 BACKBONE_VARIANTS = {
-    "resnet18": ["model.backbone=resnet18", "model.pretrained=false"],
+    "resnet18": ["model.backbone=resnet18", "model.pretrained=false", "model.frozen_stages=null"],
     "efficientnet_lite0": ["model.backbone=efficientnet_lite0", "model.pretrained=true"],
-    "pspnet-r18": ["model.backbone=pspnet-r18", "model.pretrained=false", "model.output_stride=32"],
+    "pspnet-r18": ["model.backbone=pspnet-r18", "model.pretrained=false", "model.output_stride=32",
+                   "model.frozen_stages=null"],
 }
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~20 min)"
 DESCRIPTION = """\
-Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml:
-regressor and path-predictor stages) on the CPU, predicts the eval split, scores it with the
+Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml)
+on the CPU, predicts the eval split, scores it with the
 official UrbanLaneGraph metrics and writes a report directory:
 
   report.md            metrics of the model and of the polyline-20 oracle (the upper bound)
@@ -70,7 +70,7 @@ def predict_split(model, postprocess, eval_dir, batch_size: int = 8) -> dict:
     from algt.data.dataset import SampleDirDataset, collate_fn
     from algt.engine import predict_batch
 
-    dataset = SampleDirDataset(eval_dir, with_targets=False)
+    dataset = SampleDirDataset(eval_dir, with_targets=False, view=(model.input_crop, model.input_size))
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_fn)
     out = {}
     for images, targets in track(loader, description="predict", transient=True):

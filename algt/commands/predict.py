@@ -124,7 +124,7 @@ def run(args) -> int:
 
     if args.image is not None:
         context, note = read_context_image(args.image)
-        if note:
+        if note and not (model.input_crop and model.input_crop <= 256):  # a model that sees only the ROI loses nothing
             console.print(f"[yellow]{note}")
         image = torch.from_numpy(context).permute(2, 0, 1).float().div(255.0)[None].to(device)
         pred = predict_batch(model, postprocess, image)[0]
@@ -139,7 +139,7 @@ def run(args) -> int:
 
     if args.out is None:
         raise ValueError("--out submission.pickle is required with a sample directory")
-    dataset = SampleDirDataset(args.samples, with_targets=False)
+    dataset = SampleDirDataset(args.samples, with_targets=False)  # ids only: the loop reads the samples
     keys = _sample_keys(args.samples, dataset.ids, args.split)
     submission: dict = {}
     batches = [dataset.ids[i:i + args.batch_size] for i in range(0, len(dataset.ids), args.batch_size)]

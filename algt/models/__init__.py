@@ -11,6 +11,8 @@ encoder             None             PSPNet encoder resnet18/34/50/101/152 (pspn
 output_stride       None             PSPNet encoder stride 8 (None: 8, the baseline) or 16 (4x
                                      cheaper layer4, CPU); efficientnet_lite0: 32 (None), 16, 8
 fusion_dim          None             channels of each projected feature in fused backbones (256)
+frozen_stages       None             efficientnet_lite0: stem + first k stages frozen (None: -1,
+                                     none); saves their backward pass on a CPU
 pretrained          False            ImageNet weights (torchvision download / lite0 wheel)
 weights_path        None             local state_dict of the torchvision ImageNet model
                                      (``--backbone-weights``), instead of downloading
@@ -73,6 +75,7 @@ MODEL_DEFAULTS = {
     "encoder": None,
     "output_stride": None,
     "fusion_dim": None,
+    "frozen_stages": None,
     "pretrained": False,
     "weights_path": None,
     "input_crop": None,

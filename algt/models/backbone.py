@@ -21,6 +21,7 @@ name                         features                                           
 ============================ ===================================================== ============
 
 Keyword options: ``pretrained`` (ImageNet weights via torchvision / the lite0 wheel),
+``frozen_stages`` (``efficientnet_lite0``: stem + first k stages frozen),
 ``weights_path`` (a local state_dict of the torchvision ImageNet model instead of downloading;
 a fused backbone loads it into every encoder it fits, so all its encoders must share the
 architecture), ``image_size`` (vit_b_16 only: the input side in pixels), ``encoder`` (PSPNet-based
@@ -108,9 +109,9 @@ class ViTBackbone(Backbone):
 
 
 class EfficientNetLite0Backbone(Backbone):
-    def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32):
+    def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32, frozen_stages: int = -1):
         super().__init__()
-        self.body = EfficientNetLite0(pretrained, weights_path, output_stride)
+        self.body = EfficientNetLite0(pretrained, weights_path, output_stride, frozen_stages)
         self.num_channels = self.body.num_channels
         # inputs arrive ImageNet-normalised; the lite weights expect (x - 0.5) / 0.5
         mean, std = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
@@ -191,8 +192,8 @@ def vit_b_16(pretrained=False, weights_path=None, image_size=224):
 
 
 @register_backbone("efficientnet_lite0")
-def efficientnet_lite0(pretrained=False, weights_path=None, output_stride=32):
-    return EfficientNetLite0Backbone(pretrained, weights_path, output_stride)
+def efficientnet_lite0(pretrained=False, weights_path=None, output_stride=32, frozen_stages=-1):
+    return EfficientNetLite0Backbone(pretrained, weights_path, output_stride, frozen_stages)
 
 
 @register_backbone("pspnet+resnet50")
@@ -221,7 +222,7 @@ def build(cfg: dict) -> Backbone:
     options = {"pretrained": cfg["pretrained"], "weights_path": cfg["weights_path"]}
     if name == "vit_b_16":
         options["image_size"] = cfg["input_size"] or CONTEXT_SIZE
-    for key in ("encoder", "output_stride", "fusion_dim"):
+    for key in ("encoder", "output_stride", "fusion_dim", "frozen_stages"):
         if cfg.get(key) is not None:
             options[key] = cfg[key]
     return create_backbone(name, **options)

@@ -62,15 +62,20 @@ class EfficientNetLite0(nn.Module):
     """images (B, 3, H, W) in (x - 0.5) / 0.5 scaling -> features (B, 1280, H/os, W/os).
 
     ``output_stride`` 32 (the classifier's), 16 or 8: the last one or two stride-2 stages run at
-    stride 1 instead (same weights, finer features for small CPU inputs).
+    stride 1 instead (same weights, finer features for small CPU inputs). ``frozen_stages`` k >= 0
+    freezes the stem and the first k of the 7 MBConv stages (no gradients, BatchNorm statistics
+    fixed; mmdet's convention, -1: nothing frozen): no backward pass through the high-resolution
+    layers, whose pretrained filters are generic.
     """
 
     num_channels = 1280
 
-    def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32):
+    def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32, frozen_stages: int = -1):
         super().__init__()
         if output_stride not in (8, 16, 32):
             raise ValueError(f"efficientnet_lite0: output_stride must be 8, 16 or 32, got {output_stride}")
+        if not -1 <= frozen_stages <= len(LITE0_STAGES):
+            raise ValueError(f"efficientnet_lite0: frozen_stages must be -1..{len(LITE0_STAGES)}, got {frozen_stages}")
         self._conv_stem = SameConv2d(3, 32, 3, stride=2, bias=False)
         self._bn0 = nn.BatchNorm2d(32, eps=BN_EPS)
         blocks, cin = [], 32
@@ -87,6 +92,18 @@ class EfficientNetLite0(nn.Module):
         if pretrained or weights_path is not None:
             path = weights_path if weights_path is not None else lite0_weights_file()
             load_checked(self, read_state_dict(path), str(path), ignore_prefixes=("_fc.",))
+        self.frozen: list[nn.Module] = []
+        if frozen_stages >= 0:
+            self.frozen = [self._conv_stem, self._bn0] + list(self._blocks[:sum(r[4] for r in LITE0_STAGES[:frozen_stages])])
+            for module in self.frozen:
+                module.requires_grad_(False)
+        self.train()
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        for module in getattr(self, "frozen", ()):
+            module.eval()
+        return self
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = F.relu6(self._bn0(self._conv_stem(x)))

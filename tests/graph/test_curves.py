@@ -54,10 +54,11 @@ def test_resample_spacing_is_equal_along_the_line(points, n):
 
 @st.composite
 def lane_like_controls(draw):
-    """Degree-5 control polygons that advance steadily (like a lane), with lateral wiggle."""
-    dy = draw(st.lists(st.floats(5.0, 60.0), min_size=6, max_size=6))
-    x = draw(st.lists(st.floats(-30.0, 30.0), min_size=6, max_size=6))
-    return np.stack([128.0 + np.array(x), 255.0 - np.cumsum(dy)], axis=1)
+    """Degree-5 control polygons that advance steadily (like a lane): every leg goes forward by
+    5-60 px and sideways by at most as much (headings within 45 degrees of straight ahead)."""
+    dy = np.array(draw(st.lists(st.floats(5.0, 60.0), min_size=6, max_size=6)))
+    slope = np.array(draw(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6)))
+    return np.stack([128.0 + np.cumsum(slope * dy), 255.0 - np.cumsum(dy)], axis=1)
 
 
 @settings(max_examples=100, deadline=None)

@@ -71,3 +71,20 @@ def test_efficientnet_lite0_output_stride_keeps_the_pretrained_weights():
     assert create_backbone("efficientnet_lite0", output_stride=8)(x)["features"].shape[-1] == 8
     with pytest.raises(ValueError, match="output_stride must be 8, 16 or 32"):
         create_backbone("efficientnet_lite0", output_stride=4)
+
+
+def test_efficientnet_lite0_frozen_stages_get_no_gradient_and_keep_their_statistics():
+    torch.manual_seed(0)
+    net = create_backbone("efficientnet_lite0", frozen_stages=3).train()
+    body = net.body
+    frozen, trained = body._blocks[4], body._blocks[5]  # stages 0-2 hold blocks 0-4
+    before = frozen._bn1.running_mean.clone()
+    net(torch.rand(2, 3, 64, 64))["features"].mean().backward()
+    assert body._conv_stem.weight.grad is None and frozen._depthwise_conv.weight.grad is None
+    assert trained._depthwise_conv.weight.grad is not None and body._conv_head.weight.grad is not None
+    assert torch.equal(frozen._bn1.running_mean, before)  # eval-mode BatchNorm even under train()
+    assert trained._bn1.training and not frozen._bn1.training
+    with pytest.raises(ValueError, match="frozen_stages"):
+        create_backbone("efficientnet_lite0", frozen_stages=9)
+    with pytest.raises(ValueError, match="does not take"):
+        create_backbone("resnet18", frozen_stages=1)
