@@ -28,7 +28,8 @@ model:
 # match_alpha 2: the summed L1 cost then weighs about as much as the existence term (alpha 50 would
 # make the matching purely geometric, and near-duplicate queries would swap the GT between steps)
 loss: {alpha: 50.0, beta: 1.0, mask_weight: 0.0, match_alpha: 2.0}
-# p_min 0.3: after a short training the existence scores stay below 0.5 for true paths too
+# p_min 0.3: true paths score ~0.4 on average at this scale; 0.3 (with d_max 8) is the best trade-off
+# on a held-out synthetic split (bench/diagnose_existence.py, README)
 postprocess: {p_min: 0.3, d_max: 8.0, curve_samples: 20}
 data:
   batch_size: 8
