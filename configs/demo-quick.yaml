@@ -1,4 +1,4 @@
-# algt demo --quick: the demo configuration for a ~3 minute first look (weak by design).
+# algt demo --quick: the demo configuration for a ~3.5 minute first look (weaker by design).
 base: demo.yaml
 train:
   val_every: 0

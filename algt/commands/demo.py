@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~20 min)"
+HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~11 min)"
 DESCRIPTION = """\
 Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml)
 on the CPU, predicts the eval split, scores it with the
@@ -18,8 +18,8 @@ official UrbanLaneGraph metrics and writes a report directory:
   data/                the generated samples (reused when the command is run again)
 
 examples:
-  algt demo                       # full demo, about 20 minutes on 2 cores
-  algt demo --quick               # about 3 minutes, smaller and weaker: a first look
+  algt demo                       # full demo, about 11 minutes on 2 cores
+  algt demo --quick               # about 3.5 minutes, smaller and weaker: a first look
   algt demo --out runs/demo2 train.lr=3e-4     # config overrides as for 'algt train'
 """
 
@@ -33,7 +33,7 @@ SEED = 0
 
 def add_arguments(parser) -> None:
     parser.add_argument("--out", default="runs/demo", help="report directory (default runs/demo)")
-    parser.add_argument("--quick", action="store_true", help="the ~3 minute version")
+    parser.add_argument("--quick", action="store_true", help="the ~3.5 minute version")
     parser.add_argument("--config", default=None, help="training config (default configs/demo.yaml)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
     parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")
