@@ -112,6 +112,7 @@ def run(args) -> int:
 
     from algt.data.sample import read_sample
     from algt.engine import predict_batch
+    from algt.graph import ROI_SIZE
     from algt.graph.io import graph_to_json, save_benchmark_pickle
     from algt.viz import render_prediction
 
@@ -124,7 +125,7 @@ def run(args) -> int:
 
     if args.image is not None:
         context, note = read_context_image(args.image)
-        if note and not (model.input_crop and model.input_crop <= 256):  # a model that sees only the ROI loses nothing
+        if note and not (model.input_crop and model.input_crop <= ROI_SIZE):  # a model that sees only the ROI loses nothing
             console.print(f"[yellow]{note}")
         image = torch.from_numpy(context).permute(2, 0, 1).float().div(255.0)[None].to(device)
         pred = predict_batch(model, postprocess, image)[0]

@@ -104,13 +104,14 @@ class ALGT(nn.Module):
         pos = self.position_encoding(src)
         batch = src.shape[0]
         queries = self.query_embed.weight.unsqueeze(0).expand(batch, -1, -1)
-        # (n_dec, B, Q, c): every decoder layer's output; the heads are shared across layers
+        # (n_dec, B, Q, c) with aux (every decoder layer), else (1, B, Q, c); the heads are shared
+        aux = self.aux_loss and self.training  # inference decodes the last layer only
         hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries,
-                              all_layers=self.aux_loss)
+                              all_layers=aux)
         logits = self.exist_head(hs).squeeze(-1)
         points = self.points_head(hs).sigmoid().view(*hs.shape[:-1], self.num_control_points, 2)
         out["pred_logits"], out["pred_points"] = logits[-1], points[-1]
-        if self.aux_loss and self.training:
+        if aux:
             out["aux_outputs"] = [{"pred_logits": a, "pred_points": b} for a, b in zip(logits[:-1], points[:-1])]
         return out
 

@@ -38,20 +38,21 @@ class SetCriterion(nn.Module):
     def forward(self, outputs: dict, targets: list[dict]) -> dict[str, torch.Tensor]:
         """outputs: the model's dict (``pred_logits``/``pred_points`` and/or the masks); targets: see module doc."""
         losses: dict[str, torch.Tensor] = {}
-        total = None
+        weights: dict[str, float] = {}  # the weight of each term in losses
+        path_weights = {"loss_points": self.alpha, "loss_exist": self.beta}
         if "pred_logits" in outputs and (self.alpha or self.beta):
-            losses.update(self._path_losses(outputs, targets))
-            for i, aux in enumerate(outputs.get("aux_outputs") or []):
-                losses.update({f"{k}_{i}": v for k, v in self._path_losses(aux, targets).items()})
+            layers = [("", outputs)] + [(f"_{i}", aux) for i, aux in enumerate(outputs.get("aux_outputs") or [])]
+            for suffix, layer in layers:
+                for name, value in self._path_losses(layer, targets).items():
+                    losses[name + suffix], weights[name + suffix] = value, path_weights[name]
         if self.mask_weight:
             for key, target_key in _MASKS:
                 if key in outputs and targets and all(target_key in t for t in targets):
                     losses[f"loss_{key}"] = self._mask_loss(outputs[key], [t[target_key] for t in targets])
-        weights = {"loss_points": self.alpha, "loss_exist": self.beta,
-                   "loss_context_mask": self.mask_weight, "loss_ego_mask": self.mask_weight}
+                    weights[f"loss_{key}"] = self.mask_weight
+        total = None
         for name, value in losses.items():
-            weight = weights[name.rstrip("0123456789").rstrip("_")]
-            total = weight * value if total is None else total + weight * value
+            total = weights[name] * value if total is None else total + weights[name] * value
         if total is None:
             raise ValueError("SetCriterion has nothing to compute: all weights are 0 or the outputs/targets "
                              "lack the terms they weight (masks need sdf_context/sdf_ego_context targets)")

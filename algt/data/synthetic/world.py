@@ -262,10 +262,14 @@ def _pocket(parent: np.ndarray, shift_px: float, rng: np.random.Generator) -> La
 EXIT_RAMP_SHARE = 0.3  # of the avenue approaches that could have one
 
 
-def _add_exit_ramps(incident: dict[int, list[Road]], rng: np.random.Generator) -> None:
+def _add_exit_ramps(incident: dict[int, list[Road]], rng: np.random.Generator) -> list[tuple[Lane, Lane, int, Lane, int]]:
     """Highway-style exits: on avenue approaches with a straight and a right option, the outermost
     lane diverges 9-11 nodes before the road ends into a ramp (smooth cubic) that merges into the
-    outermost lane of the road to the right 4-6 nodes after it starts."""
+    outermost lane of the road to the right 4-6 nodes after it starts.
+
+    Returns ``(ramp, parent lane, diverge index, target lane, merge index)`` per ramp, the indices
+    into the lanes' points (their node ids exist only once the lane graph is built)."""
+    joins = []
     for j, inc in incident.items():
         if len(inc) < 3:
             continue
@@ -278,7 +282,8 @@ def _add_exit_ramps(incident: dict[int, list[Road]], rng: np.random.Generator) -
             options = _turn_options(j, r_in, inc)
             if "straight" not in options or "right" not in options:
                 continue
-            parent, target = lanes_in[-1].points, options["right"][1][-1].points
+            parent_lane, target_lane = lanes_in[-1], options["right"][1][-1]
+            parent, target = parent_lane.points, target_lane.points
             if len(parent) < 14 or len(target) < 10:
                 continue
             i0 = len(parent) - int(rng.integers(9, 12))
@@ -287,7 +292,8 @@ def _add_exit_ramps(incident: dict[int, list[Road]], rng: np.random.Generator) -
             points = _resample_spacing(curve)
             points[0], points[-1] = parent[i0], target[i1]
             r_in.ramps[direction] = Lane(points=points, kind="ramp")
-            r_in.ramps[direction].nodes = [i0, i1]  # indices into parent / target, replaced by node ids
+            joins.append((r_in.ramps[direction], parent_lane, i0, target_lane, i1))
+    return joins
 
 
 def _direction_at(points: np.ndarray, i: int) -> np.ndarray:
@@ -365,7 +371,7 @@ def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
         incident.setdefault(r.b, []).append(r)
         _make_lanes(r)
         _add_pockets(r, rng)
-    _add_exit_ramps(incident, rng)
+    ramp_joins = _add_exit_ramps(incident, rng)
 
     graph = nx.DiGraph()
     counter = iter(range(10 ** 9))
@@ -393,21 +399,14 @@ def build_world(rng: np.random.Generator, size: int = WORLD_SIZE_PX) -> World:
                 pocket.nodes.append(n)
             graph.add_edges_from(zip(pocket.nodes[:-1], pocket.nodes[1:]))
 
-    for j, inc in incident.items():
-        for r in inc:
-            direction = "ab" if r.b == j else "ba"
-            ramp = r.ramps.get(direction)
-            if ramp is None:
-                continue
-            target = _turn_options(j, r, inc)["right"][1][-1]
-            i0, i1 = ramp.nodes
-            ramp.nodes = [r.lanes[direction][-1].nodes[i0]]
-            for p in ramp.points[1:-1]:
-                n = next(counter)
-                graph.add_node(n, pos=np.asarray(p, dtype=np.float64))
-                ramp.nodes.append(n)
-            ramp.nodes.append(target.nodes[i1])
-            graph.add_edges_from(zip(ramp.nodes[:-1], ramp.nodes[1:]))
+    for ramp, parent, i0, target, i1 in ramp_joins:
+        ramp.nodes = [parent.nodes[i0]]
+        for p in ramp.points[1:-1]:
+            n = next(counter)
+            graph.add_node(n, pos=np.asarray(p, dtype=np.float64))
+            ramp.nodes.append(n)
+        ramp.nodes.append(target.nodes[i1])
+        graph.add_edges_from(zip(ramp.nodes[:-1], ramp.nodes[1:]))
 
     connectors = []
     for j, inc in incident.items():
