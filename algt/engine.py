@@ -1,6 +1,7 @@
 """Training and evaluation loops (the CLI lives in ``algt/commands/train.py``).
 
 * :func:`train_one_epoch` runs a number of optimisation steps on an iterator of batches;
+* :func:`predict_loader` predicts the graphs of every item of a loader (the one prediction loop);
 * :func:`evaluate` predicts graphs for a loader and scores them with the official metrics
   (:mod:`algt.metrics`), pooled per city and over all samples;
 * :func:`fit` is a whole run: stages from the config, AdamW with a warm-up + cosine schedule per
@@ -37,7 +38,7 @@ from algt.data.dataset import (SampleDirDataset, StepBatchSampler, SyntheticStre
                                collate_fn, sample_to_item)
 
 __all__ = ["NonFiniteLossError", "autocast", "build_optimizer", "build_scheduler", "stage_at",
-           "train_one_epoch", "predict_batch", "evaluate", "pool_metrics", "fit"]
+           "train_one_epoch", "predict_batch", "predict_loader", "evaluate", "pool_metrics", "fit"]
 
 LAST = "checkpoint-last.pt"
 BEST = "checkpoint-best.pt"
@@ -205,9 +206,23 @@ def pool_metrics(per_sample: Mapping[str, Mapping[str, float]]) -> dict[str, dic
     return {"all": pool_cities(per_city), **per_city}
 
 
+def predict_loader(model: torch.nn.Module, postprocess: Callable, loader: Iterable, device: torch.device,
+                   amp: str = "none", progress: str | None = None, console=None) -> Iterator[tuple[dict, dict]]:
+    """``(target, prediction)`` for every item of ``loader`` (batches of ``(images, targets)``, as
+    :func:`algt.data.dataset.collate_fn` makes them), in the loader's order; a prediction is
+    :func:`predict_batch`'s. ``progress``: a progress-bar label (None: no bar)."""
+    iterator = loader
+    if progress:
+        from rich.progress import track
+
+        iterator = track(loader, description=progress, transient=True, console=console)
+    for images, targets in iterator:
+        yield from zip(targets, predict_batch(model, postprocess, images.to(device), amp))
+
+
 def evaluate(model: torch.nn.Module, postprocess: Callable, loader: Iterable, device: torch.device,
              amp: str = "none", progress: bool = False) -> dict:
-    """Predict every sample of ``loader`` and score it against its GT graph.
+    """Predict every sample of ``loader`` (:func:`predict_loader`) and score it against its GT graph.
 
     Returns ``{"metrics": {"all": {...}, city: {...}}, "per_sample": {id: {...}},
     "predictions": {id: {"points", "scores", "graph"}}}``.
@@ -215,17 +230,10 @@ def evaluate(model: torch.nn.Module, postprocess: Callable, loader: Iterable, de
     from algt.metrics import evaluate_graph
 
     per_sample, predictions = {}, {}
-    iterator = loader
-    if progress:
-        from rich.progress import track
-
-        iterator = track(loader, description="validate", transient=True)
-    for images, targets in iterator:
-        preds = predict_batch(model, postprocess, images.to(device), amp)
-        for target, pred in zip(targets, preds):
-            sid = target["sample_id"]
-            predictions[sid] = pred
-            per_sample[sid] = {k: float(v) for k, v in evaluate_graph(target["graph"], pred["graph"]).items()}
+    for target, pred in predict_loader(model, postprocess, loader, device, amp, "validate" if progress else None):
+        sid = target["sample_id"]
+        predictions[sid] = pred
+        per_sample[sid] = {k: float(v) for k, v in evaluate_graph(target["graph"], pred["graph"]).items()}
     return {"metrics": pool_metrics(per_sample), "per_sample": per_sample, "predictions": predictions}
 
 

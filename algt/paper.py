@@ -326,19 +326,17 @@ def _load_trained(path: Path, device):
 def evaluate_checkpoint(path: Path, split_dir: Path, city: str, split: str, device) -> dict:
     """Score a checkpoint on a prepared split with the official metrics (pooled like the benchmark);
     also returns the predicted graphs as a submission ``R[city][split][sample_id]``."""
-    import torch
-
-    from algt.data.dataset import SampleDirDataset, collate_fn
+    from algt.data.loaders import sample_dir_loader
     from algt.engine import evaluate
 
     model, postprocess, cfg, step = _load_trained(path, device)
     m = cfg["model"]
-    dataset = SampleDirDataset(split_dir, m["representation"], m["points"], with_targets=False,
-                               view=(m["input_crop"], m["input_size"]))
-    loader = torch.utils.data.DataLoader(dataset, batch_size=int(cfg["data"]["batch_size"]), collate_fn=collate_fn)
+    loader = sample_dir_loader(split_dir, view=(m["input_crop"], m["input_size"]),
+                               batch_size=int(cfg["data"]["batch_size"]), representation=m["representation"],
+                               n=m["points"])
     result = evaluate(model, postprocess, loader, device, cfg["train"]["amp"])
     submission = {city: {split: {sid: p["graph"] for sid, p in result["predictions"].items()}}}
-    return {"checkpoint": str(path), "step": step, "split": split, "samples": len(dataset),
+    return {"checkpoint": str(path), "step": step, "split": split, "samples": len(loader.dataset),
             "metrics": result["metrics"], "per_sample": result["per_sample"], "submission": submission}
 
 

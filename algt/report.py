@@ -14,7 +14,7 @@ from algt.fileio import save_figure
 from algt.graph import ROI_OFFSET, ROI_SIZE
 from algt.metrics.core import METRIC_LABELS, METRIC_NAMES
 
-__all__ = ["metrics_table", "plot_learning_curve", "qualitative_grid"]
+__all__ = ["metrics_table", "plot_learning_curve", "qualitative_grid", "write_demo_report"]
 
 
 def _fmt(value) -> str:
@@ -124,3 +124,48 @@ def qualitative_grid(items: Sequence[Mapping], out_png: str | os.PathLike, title
     fig.tight_layout()
     save_figure(fig, out_png)
     plt.close(fig)
+
+
+def write_demo_report(out_dir: Path, run: Mapping, oracle, eval_dir: Path) -> None:
+    """The demo's report.md, learning curve, qualitative grid and failure cases.
+
+    ``run``: :func:`algt.pipeline.train_and_evaluate`'s result; ``oracle``: the polyline-20
+    oracle's SubmissionResult on the same eval split; ``eval_dir``: its sample directory."""
+    from algt.data.sample import read_sample
+    from algt.fileio import atomic_write, make_directory
+    from algt.viz import render_prediction
+
+    result, predictions = run["result"], run["predictions"]
+    plot_learning_curve(out_dir / "train" / "metrics.jsonl", out_dir / "learning_curve.png")
+
+    per_sample = {sid: (city, m) for city, samples in result.per_sample.items() for sid, m in samples.items()}
+    ids = sorted(per_sample)
+    shown = ids[:: max(1, len(ids) // 6)][:6]
+    items = []
+    for sid in shown:
+        sample = read_sample(eval_dir, sid, with_targets=False)
+        pred = predictions[sid]
+        items.append({"rgb_context": sample.rgb_context, "gt": sample.graph, "graph": pred["graph"],
+                      "proposals": pred["points"], "scores": pred["scores"],
+                      "label": f"{sid}\nAPLS {per_sample[sid][1]['apls']:.2f}"})
+    qualitative_grid(items, out_dir / "qualitative.png", title="synthetic eval split")
+
+    worst = sorted(ids, key=lambda s: np.nan_to_num(per_sample[s][1]["apls"], nan=0.0))[:4]
+    make_directory(out_dir / "failures")
+    for sid in worst:
+        sample = read_sample(eval_dir, sid, with_targets=False)
+        pred = predictions[sid]
+        m = per_sample[sid][1]
+        render_prediction(out_dir / "failures" / f"{sid}.png", sample.rgb_context, pred["points"], pred["scores"],
+                          pred["graph"], sample.graph,
+                          title=f"{sid}: APLS {m['apls']:.2f}, GEO P/R {m['geo_precision']:.2f}/{m['geo_recall']:.2f}")
+
+    lines = ["# algt demo report", "",
+             f"Synthetic eval split: {len(ids)} samples in {len(result.per_city)} style 'cities'; "
+             "official UrbanLaneGraph metrics, mean over samples per city, then over cities.", "",
+             metrics_table({"ALGT (demo)": result.overall, "oracle polyline-20 (upper bound)": oracle.overall}), "",
+             "Per city (model):", "",
+             metrics_table({c: v for c, v in result.per_city.items()}, first="metric"), "",
+             "![learning curve](learning_curve.png)", "", "![qualitative](qualitative.png)", "",
+             "Lowest APLS: " + ", ".join(f"[{s}](failures/{s}.png)" for s in worst), ""]
+    atomic_write(out_dir / "report.md", "\n".join(lines))

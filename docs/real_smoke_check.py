@@ -28,8 +28,8 @@ def main() -> None:
     parser.add_argument("--out", default="docs/images/real-smoke-check.png")
     args = parser.parse_args()
 
-    from algt.commands.predict import load_predictor, read_context_image
-    from algt.engine import predict_batch
+    from algt.inference import load_predictor
+    from algt.pipeline import predict_image, read_context_image
     from algt.report import qualitative_grid
 
     img_dir = Path(args.shared) / "urbanlanegraph" / "img"
@@ -41,8 +41,7 @@ def main() -> None:
     for path in crops:
         sid = path.name.removesuffix("-rgb.png")
         context, _ = read_context_image(str(path))
-        image = torch.from_numpy(context).permute(2, 0, 1).float().div(255.0)[None]
-        pred = predict_batch(model, postprocess, image)[0]
+        pred = predict_image(model, postprocess, context, torch.device("cpu"))
         viz = path.with_name(f"{sid}-viz.png")
         gt_image = np.asarray(Image.open(viz).convert("RGB")) if viz.is_file() else None
         items.append({"rgb_context": context, "gt": nx.DiGraph(), "gt_image": gt_image, "graph": pred["graph"],

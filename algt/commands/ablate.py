@@ -45,20 +45,20 @@ def run(args) -> int:
 
     from rich.console import Console
 
-    from algt.commands.demo import PLANS, configs_dir, generate_data, train_and_evaluate
     from algt.config import load_config
     from algt.fileio import atomic_write, make_directory
     from algt.metrics import METRIC_LABELS, METRIC_NAMES
+    from algt.pipeline import DEMO_PLANS, configs_dir, generate_demo_data, train_and_evaluate, write_metrics
 
     console = Console()
-    plan = PLANS["quick" if args.quick else "full"]
+    plan = DEMO_PLANS["quick" if args.quick else "full"]
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     config = args.config or str(configs_dir() / plan["config"])
     load_config(config, list(args.overrides))  # a bad config fails before anything is written
     out_dir = make_directory(args.out)
-    train_dir, eval_dir = generate_data(out_dir / "data", plan["train_samples"], plan["eval_samples"],
-                                        args.workers, console)
+    train_dir, eval_dir = generate_demo_data(out_dir / "data", plan["train_samples"], plan["eval_samples"],
+                                             args.workers, console)
     variants = dict(REPRESENTATION_VARIANTS)
     if args.backbones:
         variants.update({f"polyline-20, {k}": REPRESENTATION_VARIANTS["polyline-20"] + v
@@ -69,7 +69,9 @@ def run(args) -> int:
         cfg = load_config(config, list(args.overrides) + overrides)
         run_dir = out_dir / name.replace(", ", "_")
         make_directory(run_dir)
-        results[name] = train_and_evaluate(cfg, run_dir, train_dir, eval_dir, console, args.workers)["result"].overall
+        result = train_and_evaluate(cfg, run_dir, train_dir, eval_dir, console, args.workers)["result"]
+        write_metrics(run_dir / "metrics.json", {"model": result})
+        results[name] = result.overall
         atomic_write(out_dir / "ablation.json", json.dumps(results, indent=1))
     rows = ["| variant | " + " | ".join(METRIC_LABELS[k] for k in METRIC_NAMES) + " |", "|---|" + "---:|" * len(METRIC_NAMES)]
     for name, m in results.items():

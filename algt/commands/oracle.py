@@ -32,50 +32,27 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output submission pickle")
 
 
-def oracle_graph(gt, representation: str, n: int, d_max: float, decode_points: int = 20,
-                 aggregation: str = "nearest"):
-    """GT DiGraph -> its paths encoded, decoded and aggregated (a DiGraph)."""
-    from algt.graph.aggregate import aggregate_paths
-    from algt.graph.curves import decode_path, encode_path
-    from algt.graph.paths import graph_paths_points
-
-    paths = [decode_path(encode_path(p, representation, n), representation, decode_points)
-             for p in graph_paths_points(gt)]
-    return aggregate_paths(paths, d_max=d_max, rule=aggregation)
-
-
 def run(args) -> int:
     from rich.console import Console
     from rich.progress import track
 
     from algt.fileio import check_output_path
     from algt.graph.io import load_benchmark_pickle, save_benchmark_pickle
-    from algt.graph.paths import split_nodes
+    from algt.pipeline import oracle_submission
 
     console = Console()
     n = args.points if args.points is not None else (20 if args.representation == "polyline" else 10)
     check_output_path(args.out)
     gt_all = load_benchmark_pickle(args.gt)
-    items = [(c, s, i, g) for c, splits in gt_all.items() for s, samples in splits.items()
-             for i, g in samples.items()]
-    out: dict = {}
-    kept_leaves = kept_splits = bad = 0
-    for city, split, sid, gt in track(items, description="oracle", console=console):
-        try:
-            pred = oracle_graph(gt, args.representation, n, args.d_max, args.decode_points, args.aggregation)
-        except ValueError as exc:
-            console.print(f"[yellow]skipped {city}/{sid}: {exc}")
-            bad += 1
-            continue
-        out.setdefault(city, {}).setdefault(split, {})[sid] = pred
-        leaves = lambda g: sum(1 for v in g.nodes if g.out_degree(v) == 0)  # noqa: E731
-        kept_leaves += leaves(pred) == leaves(gt)
-        kept_splits += len(split_nodes(pred)) == len(split_nodes(gt))
+    out, stats = oracle_submission(gt_all, args.representation, n, args.d_max, args.decode_points, args.aggregation,
+                                   progress=lambda items: track(items, description="oracle", console=console))
+    for city, sid, reason in stats["skipped"]:
+        console.print(f"[yellow]skipped {city}/{sid}: {reason}")
     save_benchmark_pickle(out, args.out)
-    written = len(items) - bad
+    written = stats["samples"] - len(stats["skipped"])
     console.print(
         f"wrote {written} samples to {args.out} ({args.representation}, n={n}, d_max={args.d_max} px); "
-        f"leaf count preserved {kept_leaves / max(written, 1):.1%}, "
-        f"split count preserved {kept_splits / max(written, 1):.1%}"
+        f"leaf count preserved {stats['kept_leaves'] / max(written, 1):.1%}, "
+        f"split count preserved {stats['kept_splits'] / max(written, 1):.1%}"
     )
     return 0

@@ -4,7 +4,7 @@ import pytest
 from shapely.geometry import LineString, Point
 from shapely.ops import unary_union
 
-from algt.commands.oracle import oracle_graph
+from algt.pipeline import oracle_graph
 from algt.graph.aggregate import aggregate_paths
 from algt.graph.paths import graph_paths_points
 
