@@ -354,7 +354,7 @@ def run_plan(plan: Plan, *, workers: int = 1, max_samples: int | None = None, pr
     from rich.console import Console
 
     from algt import distributed as dist_utils
-    from algt.engine import fit
+    from algt.training import fit
     from algt.fileio import atomic_write
     from algt.graph.io import save_benchmark_pickle
 

@@ -213,7 +213,7 @@ def train_and_evaluate(cfg: Mapping, out_dir: Path, train_dir, eval_dir, console
 
     from algt.graph.io import load_benchmark_pickle, save_benchmark_pickle
     from algt.models import build_postprocess
-    from algt.engine import fit
+    from algt.training import fit
 
     cfg = {**cfg, "data": {**cfg["data"], "train_dir": str(train_dir), "val_dir": str(eval_dir)}}
     steps = sum(s["steps"] for s in cfg["stages"])

@@ -78,7 +78,7 @@ def main() -> int:
 
     from algt import models
     from algt.config import load_config
-    from algt.engine import build_optimizer, build_scheduler, predict_batch, train_one_epoch
+    from algt.engine import build_optimizer, build_scheduler, predict_batch, train_steps
 
     overrides = ["model.pretrained=false", *args.overrides]
     if args.cpu_smoke:
@@ -131,8 +131,8 @@ def main() -> int:
             stamps.append(time.perf_counter())
             losses.append(logs["loss"])
 
-        train_one_epoch(model, criterion, stream, optimizer, scheduler, device, first_step=step,
-                        num_steps=stage["steps"], amp=amp, grad_clip=float(cfg["train"]["grad_clip"]), on_step=on_step)
+        train_steps(model, criterion, stream, optimizer, scheduler, device, first_step=step,
+                    num_steps=stage["steps"], amp=amp, grad_clip=float(cfg["train"]["grad_clip"]), on_step=on_step)
         step += stage["steps"]
         warm = min(5, len(stamps) - 2)
         rate = (len(stamps) - 1 - warm) / (stamps[-1] - stamps[warm])

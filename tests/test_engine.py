@@ -10,7 +10,8 @@ import torch
 from algt.checkpoint import load_checkpoint
 from algt.cli import main
 from algt.config import load_config
-from algt.engine import NonFiniteLossError, build_scheduler, evaluate, fit, stage_at
+from algt.engine import NonFiniteLossError, build_scheduler, evaluate, stage_at
+from algt.training import fit
 from helpers_engine import TINY_MODEL, write_samples
 
 REPO = Path(__file__).resolve().parents[1]

@@ -10,7 +10,7 @@ import torch
 
 from algt.checkpoint import load_checkpoint
 from algt.config import load_config
-from algt.engine import fit
+from algt.training import fit
 from helpers_engine import TINY_MODEL, write_samples
 
 

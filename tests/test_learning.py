@@ -14,7 +14,8 @@ import torch
 
 from algt.config import load_config
 from algt.data.dataset import SampleDirDataset, collate_fn
-from algt.engine import evaluate, fit
+from algt.engine import evaluate
+from algt.training import fit
 from algt.graph.aggregate import aggregate_paths
 from algt.graph.curves import decode_path, encode_path
 from algt.graph.paths import graph_paths_points

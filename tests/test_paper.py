@@ -90,7 +90,7 @@ def test_a_tiny_run_writes_both_tables_and_resumes_row_by_row(tmp_path, monkeypa
     assert [t.name for t in first.trainings] == ["polyline", "default"]
     assert [int(s["steps"]) for s in first.trainings[0].config["stages"]] == [2]
     # a first run killed mid-way: resumed from its checkpoint-last.pt
-    from algt.engine import fit
+    from algt.training import fit
 
     for split in ("train", "eval"):
         paper._prepare_split(first, split, 1, 6, None)
@@ -116,7 +116,7 @@ def test_a_tiny_run_writes_both_tables_and_resumes_row_by_row(tmp_path, monkeypa
 
     # rerun: nothing is trained again; a removed evaluation is redone, alone
     (out / "runs" / "polyline" / "eval-eval.json").unlink()
-    monkeypatch.setattr("algt.engine.fit", lambda *a, **k: pytest.fail("a finished training was rerun"))
+    monkeypatch.setattr("algt.training.fit", lambda *a, **k: pytest.fail("a finished training was rerun"))
     again = run_plan(build_plan(city["root"], out, configs_dir=configs, rows=rows), progress=False)
     assert all(e.done for e in again.evaluations.values())
 

@@ -13,7 +13,8 @@ import torch
 from algt import models
 from algt.config import load_config
 from algt.data.dataset import SampleDirDataset, collate_fn
-from algt.engine import evaluate, fit
+from algt.engine import evaluate
+from algt.training import fit
 from algt.paper import mask_iou
 from helpers_engine import write_samples
 

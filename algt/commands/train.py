@@ -45,7 +45,8 @@ def run(args) -> int:
 
     from algt import distributed
     from algt.config import load_config
-    from algt.engine import NonFiniteLossError, fit
+    from algt.engine import NonFiniteLossError
+    from algt.training import fit
 
     overrides = list(args.overrides)
     if args.backbone_weights:
