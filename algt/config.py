@@ -28,12 +28,11 @@ __all__ = ["DEFAULTS", "STAGE_DEFAULTS", "RESUME_FREE_KEYS", "load_config", "app
 def _defaults() -> dict:
     from algt.models import LOSS_DEFAULTS, MODEL_DEFAULTS, POSTPROCESS_DEFAULTS
 
-    postprocess = {k: v for k, v in POSTPROCESS_DEFAULTS.items() if k != "representation"}  # = the model's
     return {
         "seed": 0,
         "model": copy.deepcopy(dict(MODEL_DEFAULTS)),
         "loss": copy.deepcopy(dict(LOSS_DEFAULTS)),
-        "postprocess": copy.deepcopy(postprocess),
+        "postprocess": copy.deepcopy(dict(POSTPROCESS_DEFAULTS)),  # decodes the model's representation
         "data": {
             "train_dir": None,        # directory of samples (algt.data.sample format)
             "val_dir": None,          # directory of samples for validation (None: no validation)

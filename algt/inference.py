@@ -25,5 +25,4 @@ def load_predictor(checkpoint: str, device, p_min: float | None = None, d_max: f
         post_cfg["p_min"] = p_min
     if d_max is not None:
         post_cfg["d_max"] = d_max
-    post_cfg["representation"] = cfg["model"]["representation"]
-    return model, models.build_postprocess(post_cfg), cfg
+    return model, models.build_postprocess({"model": model_cfg, "postprocess": post_cfg}), cfg

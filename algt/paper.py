@@ -319,7 +319,7 @@ def _load_trained(path: Path, device):
     model = models.build_model({**cfg["model"], "pretrained": False, "weights_path": None})
     model.load_state_dict(ckpt["model"])
     model.to(device).eval()
-    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
+    postprocess = models.build_postprocess(cfg)
     return model, postprocess, cfg, int(ckpt["step"])
 
 
@@ -328,12 +328,12 @@ def evaluate_checkpoint(path: Path, split_dir: Path, city: str, split: str, devi
     also returns the predicted graphs as a submission ``R[city][split][sample_id]``."""
     from algt.data.loaders import sample_dir_loader
     from algt.engine import evaluate
+    from algt.graph.representation import Representation
 
     model, postprocess, cfg, step = _load_trained(path, device)
     m = cfg["model"]
     loader = sample_dir_loader(split_dir, view=(m["input_crop"], m["input_size"]),
-                               batch_size=int(cfg["data"]["batch_size"]), representation=m["representation"],
-                               n=m["points"])
+                               batch_size=int(cfg["data"]["batch_size"]), representation=Representation.from_config(m))
     result = evaluate(model, postprocess, loader, device, cfg["train"]["amp"])
     submission = {city: {split: {sid: p["graph"] for sid, p in result["predictions"].items()}}}
     return {"checkpoint": str(path), "step": step, "split": split, "samples": len(loader.dataset),

@@ -18,6 +18,8 @@ import os
 from pathlib import Path
 from typing import Mapping
 
+from algt.graph.representation import Representation
+
 __all__ = ["DEMO_PLANS", "DEMO_SEED", "configs_dir", "read_context_image", "predict_image", "predict_directory",
            "submission_keys", "to_submission", "score_graphs", "oracle_graph", "oracle_submission",
            "oracle_scores", "generate_demo_data", "train_and_evaluate", "write_metrics"]
@@ -136,21 +138,19 @@ def score_graphs(annotations: Mapping, graphs: Mapping, workers: int = 1):
 
 # ----------------------------------------------------------------------------- the oracle
 
-def oracle_graph(gt, representation: str, n: int, d_max: float, decode_points: int = 20,
+def oracle_graph(gt, representation: Representation, d_max: float, decode_points: int = 20,
                  aggregation: str = "nearest"):
-    """GT DiGraph -> its maximal paths encoded in ``representation`` (``n`` polyline points or
-    Bézier degree), decoded (``decode_points`` per Bézier) and aggregated (merge radius ``d_max``
-    px, ``aggregation`` rule): the graph a perfect predictor of that representation gives."""
+    """GT DiGraph -> its maximal paths encoded in ``representation``, decoded (``decode_points``
+    per Bézier) and aggregated (merge radius ``d_max`` px, ``aggregation`` rule): the graph a
+    perfect predictor of that representation gives."""
     from algt.graph.aggregate import aggregate_paths
-    from algt.graph.curves import decode_path, encode_path
     from algt.graph.paths import graph_paths_points
 
-    paths = [decode_path(encode_path(p, representation, n), representation, decode_points)
-             for p in graph_paths_points(gt)]
+    paths = [representation.decode(representation.encode(p), decode_points) for p in graph_paths_points(gt)]
     return aggregate_paths(paths, d_max=d_max, rule=aggregation)
 
 
-def oracle_submission(gt_all: Mapping, representation: str, n: int, d_max: float, decode_points: int = 20,
+def oracle_submission(gt_all: Mapping, representation: Representation, d_max: float, decode_points: int = 20,
                       aggregation: str = "nearest", progress=None) -> tuple[dict, dict]:
     """:func:`oracle_graph` of every graph of a benchmark-format GT ``R[city][split][id]``.
 
@@ -169,7 +169,7 @@ def oracle_submission(gt_all: Mapping, representation: str, n: int, d_max: float
     stats = {"samples": len(items), "skipped": [], "kept_leaves": 0, "kept_splits": 0}
     for city, split, sid, gt in (progress(items) if progress else items):
         try:
-            pred = oracle_graph(gt, representation, n, d_max, decode_points, aggregation)
+            pred = oracle_graph(gt, representation, d_max, decode_points, aggregation)
         except ValueError as exc:
             stats["skipped"].append((city, sid, str(exc)))
             continue
@@ -183,7 +183,7 @@ def oracle_scores(annotations: Mapping, workers: int = 1):
     """The polyline-20 oracle of an eval split: what a perfect polyline-20 predictor scores."""
     from algt.graph.aggregate import DEFAULT_D_MAX
 
-    graphs = {sid: oracle_graph(g, "polyline", 20, DEFAULT_D_MAX)
+    graphs = {sid: oracle_graph(g, Representation("polyline", 20), DEFAULT_D_MAX)
               for splits in annotations.values() for sid, g in splits["eval"].items()}
     return score_graphs(annotations, graphs, workers)[1]
 
@@ -221,7 +221,7 @@ def train_and_evaluate(cfg: Mapping, out_dir: Path, train_dir, eval_dir, console
                   f"{steps} steps of batch {cfg['data']['batch_size']} -> {out_dir / 'train'}")
     shutil.rmtree(out_dir / "train", ignore_errors=True)  # a fresh run: no stale logs or checkpoints
     model = fit(cfg, out_dir / "train")
-    postprocess = build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
+    postprocess = build_postprocess(cfg)
     console.print("[bold]3/4 predict and evaluate[/] the eval split with the official metrics")
     predictions = predict_directory(model, postprocess, eval_dir, batch_size=int(cfg["data"]["batch_size"]))
     annotations = load_benchmark_pickle(eval_dir / "annotations.pickle")

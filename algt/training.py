@@ -198,7 +198,7 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
     model = models.build_model(dict(cfg["model"])).to(device)
     if tcfg["channels_last"]:
         model = model.to(memory_format=torch.channels_last)
-    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
+    postprocess = models.build_postprocess(cfg)
     optimizer = build_optimizer(model, tcfg)
     stages = list(cfg["stages"])
     scheduler = build_scheduler(optimizer, stages, int(tcfg["warmup_steps"]), float(tcfg["min_lr_ratio"]))

@@ -43,7 +43,8 @@ def main() -> None:
     from algt.data.dataset import SampleDirDataset, collate_fn
     from algt.engine import pool_metrics
     from algt.graph.aggregate import aggregate_paths
-    from algt.graph.curves import decode_path, to_pixels
+    from algt.graph.curves import to_pixels
+    from algt.graph.representation import Representation
     from algt.metrics import METRIC_NAMES, evaluate_graph
 
     ckpt = load_checkpoint(args.checkpoint)
@@ -52,10 +53,10 @@ def main() -> None:
     model.load_state_dict(ckpt["model"])
     model.eval()
     matcher = models.build_criterion(dict(cfg["loss"])).matcher
-    rep, n = cfg["model"]["representation"], cfg["postprocess"]["curve_samples"]
+    rep, n = Representation.from_config(cfg["model"]), cfg["postprocess"]["curve_samples"]
     radii = args.d_max or [cfg["postprocess"]["d_max"]]
     rules = args.aggregation or [cfg["postprocess"].get("aggregation", "nearest")]
-    dataset = SampleDirDataset(args.samples, rep, cfg["model"]["points"], with_targets=False,
+    dataset = SampleDirDataset(args.samples, rep, with_targets=False,
                                view=(cfg["model"]["input_crop"], cfg["model"]["input_size"]))
     indices = range(min(args.limit, len(dataset)) if args.limit else len(dataset))
     loader = torch.utils.data.DataLoader(torch.utils.data.Subset(dataset, list(indices)), batch_size=16,
@@ -69,7 +70,7 @@ def main() -> None:
                 error = np.abs(points[q.numpy()] - target["points"][g.numpy()].numpy()).mean(axis=(1, 2)) * 256
                 records.append({"id": target["sample_id"], "gt": target["graph"], "matched": q.numpy(),
                                 "scores": out["pred_logits"][b].sigmoid().numpy(), "error": error,
-                                "paths": [decode_path(p, rep, n) for p in to_pixels(points)]})
+                                "paths": [rep.decode(p, n) for p in to_pixels(points)]})
 
     matched = np.concatenate([r["scores"][r["matched"]] for r in records])
     unmatched = np.concatenate([np.delete(r["scores"], r["matched"]) for r in records])

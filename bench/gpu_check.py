@@ -30,13 +30,14 @@ def synthetic_items(cfg: dict, count: int, device: torch.device):
     """``count`` synthetic training items in the model's view (images, targets with SDF masks), on ``device``,
     and their 512 context crops (for predict)."""
     from algt.data.dataset import sample_to_item
+    from algt.graph.representation import Representation
     from algt.data.synthetic import generate_samples
 
     m = cfg["model"]
     view = (m["input_crop"], m["input_size"])
     images, targets, contexts = [], [], []
     for _, sample in generate_samples(count, seed=1, split="train"):
-        image, target = sample_to_item(sample, m["representation"], m["points"], view=view, with_sdf=True)
+        image, target = sample_to_item(sample, Representation.from_config(m), view=view, with_sdf=True)
         images.append(image.to(device))
         targets.append({k: (v.to(device) if torch.is_tensor(v) else v) for k, v in target.items()})
         contexts.append(torch.from_numpy(sample.rgb_context.copy()).permute(2, 0, 1).float().div(255.0))
@@ -150,7 +151,7 @@ def main() -> int:
     else:
         print(f"  peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB")
 
-    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
+    postprocess = models.build_postprocess(cfg)
     model.eval()
     repeats = 1 if args.cpu_smoke else 10
     for n in (1, 16):

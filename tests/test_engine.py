@@ -12,6 +12,7 @@ from algt.cli import main
 from algt.config import load_config
 from algt.engine import NonFiniteLossError, build_scheduler, evaluate, stage_at
 from algt.training import fit
+from algt.graph.representation import Representation
 from helpers_engine import TINY_MODEL, write_samples
 
 REPO = Path(__file__).resolve().parents[1]
@@ -51,7 +52,7 @@ def test_every_config_builds_and_steps(path, sample_dir):
     criterion = models.build_criterion(dict(cfg["loss"]))
     from algt.data.dataset import SampleDirDataset, collate_fn
 
-    ds = SampleDirDataset(sample_dir, cfg["model"]["representation"], cfg["model"]["points"])
+    ds = SampleDirDataset(sample_dir, Representation.from_config(cfg["model"]))
     images, targets = collate_fn([ds[0]])
     model.train()
     outputs = model(images)
@@ -85,9 +86,9 @@ def test_overfits_a_few_samples_to_high_apls(tmp_path):
     from algt import models
     from algt.data.dataset import SampleDirDataset, collate_fn
 
-    loader = torch.utils.data.DataLoader(SampleDirDataset(tmp_path / "few", "polyline", 12), batch_size=3,
+    loader = torch.utils.data.DataLoader(SampleDirDataset(tmp_path / "few", Representation("polyline", 12)), batch_size=3,
                                          collate_fn=collate_fn)
-    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": "polyline"})
+    postprocess = models.build_postprocess(cfg)
     result = evaluate(model, postprocess, loader, torch.device("cpu"))
     assert result["metrics"]["all"]["apls"] > 0.9, result["per_sample"]
     assert min(m["apls"] for m in result["per_sample"].values()) > 0.8, result["per_sample"]

@@ -20,6 +20,7 @@ from algt.graph.aggregate import aggregate_paths
 from algt.graph.curves import decode_path, encode_path
 from algt.graph.paths import graph_paths_points
 from algt.metrics import evaluate_graph
+from algt.graph.representation import Representation
 from helpers_engine import TINY_MODEL, write_samples
 
 STEPS = 300
@@ -61,10 +62,10 @@ def test_overfit_a_few_samples_learns_existence(sample_dir, tmp_path, variant):
     prior = np.mean([r["exist_prior"] for r in last])
     assert exist < 0.25 * prior, f"loss_exist {exist:.3f} vs constant-prior BCE {prior:.3f}"
 
-    dataset = SampleDirDataset(sample_dir, "polyline", 8, with_targets=False, view=(None, 64))
+    dataset = SampleDirDataset(sample_dir, Representation("polyline", 8), with_targets=False, view=(None, 64))
     loader = torch.utils.data.DataLoader(dataset, batch_size=4, collate_fn=collate_fn)
     from algt.models import build_postprocess
 
-    result = evaluate(model, build_postprocess({**cfg["postprocess"], "p_min": 0.5}), loader, torch.device("cpu"))
+    result = evaluate(model, build_postprocess({**cfg, "postprocess": {**cfg["postprocess"], "p_min": 0.5}}), loader, torch.device("cpu"))
     apls, oracle = result["metrics"]["all"]["apls"], _oracle_apls(dataset)
     assert apls > 0.85 * oracle, f"APLS {apls:.3f} on the training samples, their polyline-8 oracle {oracle:.3f}"

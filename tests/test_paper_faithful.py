@@ -16,6 +16,7 @@ from algt.data.dataset import SampleDirDataset, collate_fn
 from algt.engine import evaluate
 from algt.training import fit
 from algt.paper import mask_iou
+from algt.graph.representation import Representation
 from helpers_engine import write_samples
 
 DEFAULT = Path(__file__).resolve().parents[1] / "configs" / "paper" / "default.yaml"
@@ -32,7 +33,7 @@ STEPS = (STEPS_REGRESSOR, STEPS_PATHS) = (40, 80)
 
 def _scores(model, cfg, sample_dir):
     m = cfg["model"]
-    dataset = SampleDirDataset(sample_dir, m["representation"], m["points"], view=(m["input_crop"], m["input_size"]))
+    dataset = SampleDirDataset(sample_dir, Representation.from_config(m), view=(m["input_crop"], m["input_size"]))
     loader = torch.utils.data.DataLoader(dataset, batch_size=3, collate_fn=collate_fn)
     model.eval()
     ious = []
@@ -41,7 +42,7 @@ def _scores(model, cfg, sample_dir):
             masks = model.forward_masks(images)
             for key, target in (("context_mask", "sdf_context"), ("ego_mask", "sdf_ego_context")):
                 ious.append(mask_iou(masks[key], torch.stack([t[target] for t in targets])))
-    postprocess = models.build_postprocess({**cfg["postprocess"], "representation": m["representation"]})
+    postprocess = models.build_postprocess(cfg)
     pooled = evaluate(model, postprocess, loader, torch.device("cpu"))["metrics"]["all"]
     return sum(ious) / len(ious), pooled
 

@@ -38,20 +38,21 @@ def run(args) -> int:
 
     from algt.fileio import check_output_path
     from algt.graph.io import load_benchmark_pickle, save_benchmark_pickle
+    from algt.graph.representation import Representation
     from algt.pipeline import oracle_submission
 
     console = Console()
-    n = args.points if args.points is not None else (20 if args.representation == "polyline" else 10)
+    representation = Representation(args.representation, args.points)  # --points None: its default
     check_output_path(args.out)
     gt_all = load_benchmark_pickle(args.gt)
-    out, stats = oracle_submission(gt_all, args.representation, n, args.d_max, args.decode_points, args.aggregation,
+    out, stats = oracle_submission(gt_all, representation, args.d_max, args.decode_points, args.aggregation,
                                    progress=lambda items: track(items, description="oracle", console=console))
     for city, sid, reason in stats["skipped"]:
         console.print(f"[yellow]skipped {city}/{sid}: {reason}")
     save_benchmark_pickle(out, args.out)
     written = stats["samples"] - len(stats["skipped"])
     console.print(
-        f"wrote {written} samples to {args.out} ({args.representation}, n={n}, d_max={args.d_max} px); "
+        f"wrote {written} samples to {args.out} ({representation.name}, n={representation.n}, d_max={args.d_max} px); "
         f"leaf count preserved {stats['kept_leaves'] / max(written, 1):.1%}, "
         f"split count preserved {stats['kept_splits'] / max(written, 1):.1%}"
     )

@@ -27,8 +27,9 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, Sampler
 
 from algt.data.sample import Sample, list_samples, read_sample
-from algt.graph.curves import encode_path, num_control_points, to_normalised
+from algt.graph.curves import to_normalised
 from algt.graph.paths import graph_paths_points
+from algt.graph.representation import Representation
 
 __all__ = ["sample_to_item", "SampleDirDataset", "SyntheticStreamDataset", "StepBatchSampler",
            "augment_image", "collate_fn", "city_of"]
@@ -72,11 +73,12 @@ def augment_image(image: torch.Tensor, cfg: Mapping, rng: np.random.Generator) -
 View = tuple  # (input_crop, input_size) of the model (algt.models.algt.model_view); None values: no-op
 
 
-def sample_to_item(sample: Sample, representation: str, n: int | None, augment: Mapping | None = None,
+def sample_to_item(sample: Sample, representation: Representation, augment: Mapping | None = None,
                    rng: np.random.Generator | None = None, view: View | None = None,
                    with_sdf: bool = True) -> tuple[torch.Tensor, dict]:
-    """A :class:`Sample` -> ``(image, target)`` (module docstring): in the model's ``view`` if given,
-    then augmented if ``augment`` is on; without the SDF targets if not ``with_sdf``."""
+    """A :class:`Sample` -> ``(image, target)`` (module docstring): GT paths encoded in
+    ``representation``, in the model's ``view`` if given, then augmented if ``augment`` is on;
+    without the SDF targets if not ``with_sdf``."""
     from algt.models.algt import model_view
 
     rgb = np.asarray(sample.rgb_context)
@@ -87,11 +89,8 @@ def sample_to_item(sample: Sample, representation: str, n: int | None, augment: 
     image = model_view(image, crop, size)
     if augment is not None and augment.get("enabled", True):
         image = augment_image(image, augment, rng if rng is not None else np.random.default_rng())
-    if n is None:  # the representation's default, as in algt.graph.curves.encode_path
-        n = 20 if representation == "polyline" else 10
-    paths = [to_normalised(encode_path(p, representation, n)) for p in graph_paths_points(sample.graph)]
-    n_cp = num_control_points(representation, n)
-    points = np.stack(paths) if paths else np.zeros((0, n_cp, 2))
+    paths = [to_normalised(representation.encode(p)) for p in graph_paths_points(sample.graph)]
+    points = np.stack(paths) if paths else np.zeros((0, representation.num_control_points, 2))
     target = {
         "points": torch.from_numpy(points.astype(np.float32)),
         "graph": sample.graph,
@@ -113,14 +112,14 @@ class SampleDirDataset(Dataset):
     SDFs when read: 2 * 4 * s * s), so later epochs decode no PNG.
     """
 
-    def __init__(self, root: str | os.PathLike, representation: str = "polyline", n: int = 20,
+    def __init__(self, root: str | os.PathLike, representation: Representation = Representation(),
                  augment: Mapping | None = None, with_targets: bool = True, view: View | None = None,
                  cache: bool = False):
         self.root = os.fspath(root)
         self.ids = list_samples(root)
         if not self.ids:
             raise FileNotFoundError(f"{root}: no complete samples (*-graph.gpickle) in this directory")
-        self.representation, self.n = representation, n
+        self.representation = representation
         self.augment = augment
         self.with_targets = with_targets
         self.view = view
@@ -134,7 +133,7 @@ class SampleDirDataset(Dataset):
         item = self._cache.get(i) if self._cache is not None else None
         if item is None:
             sample = read_sample(self.root, self.ids[i], with_targets=self.with_targets)
-            item = sample_to_item(sample, self.representation, self.n, view=self.view, with_sdf=self.with_targets)
+            item = sample_to_item(sample, self.representation, view=self.view, with_sdf=self.with_targets)
             if self._cache is not None:
                 self._cache[i] = item
         image, target = item
@@ -187,11 +186,11 @@ class SyntheticStreamDataset(IterableDataset):
     worker scheduling, so use it with ``num_workers=0``.
     """
 
-    def __init__(self, seed: int, split: str = "train", representation: str = "polyline", n: int | None = 20,
+    def __init__(self, seed: int, split: str = "train", representation: Representation = Representation(),
                  augment: Mapping | None = None, rank: int = 0, world_size: int = 1, batch_size: int = 8,
                  start_step: int = 0, view: View | None = None):
         self.seed, self.split = seed, split
-        self.representation, self.n, self.augment = representation, n, augment
+        self.representation, self.augment = representation, augment
         self.rank, self.world_size = rank, world_size
         self.batch_size, self.start_step = batch_size, start_step
         self.view = view
@@ -217,7 +216,7 @@ class SyntheticStreamDataset(IterableDataset):
         batch = []
         for draw, sample in self.samples(self.start_step * self.batch_size):
             rng = np.random.default_rng(_mix(self.seed, self.rank, draw, 2))
-            batch.append(sample_to_item(sample, self.representation, self.n, self.augment, rng, self.view))
+            batch.append(sample_to_item(sample, self.representation, self.augment, rng, self.view))
             if len(batch) == self.batch_size:
                 yield collate_fn(batch)
                 batch = []

@@ -17,17 +17,18 @@ from torch.utils.data import DataLoader
 
 from algt.data.dataset import (SampleDirDataset, StepBatchSampler, SyntheticStreamDataset, View, collate_fn,
                                sample_to_item)
+from algt.graph.representation import Representation
 
 __all__ = ["train_batches", "build_val_loader", "sample_dir_loader"]
 
 
 def sample_dir_loader(sample_dir: str | os.PathLike, view: View | None = None, batch_size: int = 8,
-                      representation: str = "polyline", n: int | None = 20, num_workers: int = 0,
+                      representation: Representation = Representation(), num_workers: int = 0,
                       cache: bool = False) -> DataLoader:
     """Batches ``(images (B, 3, s, s), targets)`` of the samples of ``sample_dir`` in
     :func:`algt.data.sample.list_samples` order, without the SDF masks; ``view``: the model's
-    ``(input_crop, input_size)``; ``representation`` / ``n``: the GT paths' encoding in the targets."""
-    dataset = SampleDirDataset(sample_dir, representation, n, with_targets=False, view=view, cache=cache)
+    ``(input_crop, input_size)``; ``representation``: the GT paths' encoding in the targets."""
+    dataset = SampleDirDataset(sample_dir, representation, with_targets=False, view=view, cache=cache)
     return DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_fn, num_workers=num_workers)
 
 
@@ -48,13 +49,13 @@ def train_batches(cfg: Mapping, start_step: int, rank: int = 0, world: int = 1) 
     ``data.train_dir`` through :class:`StepBatchSampler` (the SDF masks are read only when a stage
     trains the regressor masks)."""
     data, m = cfg["data"], cfg["model"]
-    rep, n = m["representation"], m["points"]
+    rep = Representation.from_config(m)
     view = (m["input_crop"], m["input_size"])
     augment = data["augment"] if data["augment"]["enabled"] else None
     g = torch.Generator().manual_seed(int(cfg["seed"]))  # keeps DataLoader seeding off the global RNG
     workers = int(data["num_workers"])
     if data["stream"]:
-        stream = SyntheticStreamDataset(int(cfg["seed"]), data["stream_split"], rep, n, augment, rank=rank,
+        stream = SyntheticStreamDataset(int(cfg["seed"]), data["stream_split"], rep, augment, rank=rank,
                                         world_size=world, batch_size=int(data["batch_size"]),
                                         start_step=start_step, view=view)
         return iter(stream)
@@ -62,7 +63,7 @@ def train_batches(cfg: Mapping, start_step: int, rank: int = 0, world: int = 1) 
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")
     # the SDF target images are read only when a stage trains the regressor masks
     masks = any({**cfg["loss"], **s["losses"]}["mask_weight"] > 0 for s in cfg["stages"])
-    dataset = SampleDirDataset(data["train_dir"], rep, n, augment, with_targets=masks, view=view,
+    dataset = SampleDirDataset(data["train_dir"], rep, augment, with_targets=masks, view=view,
                                cache=bool(data["cache"]))
     sampler = StepBatchSampler(len(dataset), int(data["batch_size"]), int(cfg["seed"]), start_step, rank, world)
     return iter(DataLoader(dataset, batch_sampler=sampler, collate_fn=collate_fn, num_workers=workers,
@@ -72,16 +73,16 @@ def train_batches(cfg: Mapping, start_step: int, rank: int = 0, world: int = 1) 
 def build_val_loader(cfg: Mapping) -> DataLoader | None:
     """Validation loader from ``data.val_dir`` or ``data.val_samples`` synthetic val samples (or None)."""
     data, m = cfg["data"], cfg["model"]
-    rep, n = m["representation"], m["points"]
+    rep = Representation.from_config(m)
     view = (m["input_crop"], m["input_size"])
     if data["val_dir"]:
-        return sample_dir_loader(data["val_dir"], view, int(data["batch_size"]), rep, n,
+        return sample_dir_loader(data["val_dir"], view, int(data["batch_size"]), rep,
                                  num_workers=int(data["num_workers"]), cache=bool(data["cache"]))
     if data["val_samples"]:
         from algt.data.synthetic import generate_samples
 
         samples = generate_samples(int(data["val_samples"]), seed=int(cfg["seed"]), split="eval")
-        dataset = _ListDataset([sample_to_item(s, rep, n, view=view, with_sdf=False) for _, s in samples])
+        dataset = _ListDataset([sample_to_item(s, rep, view=view, with_sdf=False) for _, s in samples])
     else:
         return None
     return DataLoader(dataset, batch_size=int(data["batch_size"]), shuffle=False, collate_fn=collate_fn,

@@ -15,6 +15,7 @@ from algt.graph import ROI_SIZE
 
 __all__ = [
     "REPRESENTATIONS",
+    "DEFAULT_N",
     "arc_length",
     "resample_polyline",
     "bernstein_matrix",
@@ -28,6 +29,9 @@ __all__ = [
 ]
 
 REPRESENTATIONS = ("polyline", "bezier")
+# n of a representation when none is given: polyline points / Bézier degree (the method's sizes;
+# algt.graph.representation.Representation is the object that carries a representation and its n)
+DEFAULT_N = {"polyline": 20, "bezier": 10}
 
 
 def arc_length(points: np.ndarray) -> np.ndarray:
@@ -117,9 +121,9 @@ def num_control_points(representation: str, n: int) -> int:
 def encode_path(points: np.ndarray, representation: str = "polyline", n: int | None = None) -> np.ndarray:
     """Path (L, 2) -> its representation: n polyline points (default 20) or n+1 Bézier control points (default degree 10)."""
     if representation == "polyline":
-        return resample_polyline(points, 20 if n is None else n)
+        return resample_polyline(points, DEFAULT_N[representation] if n is None else n)
     if representation == "bezier":
-        return fit_bezier(points, 10 if n is None else n)
+        return fit_bezier(points, DEFAULT_N[representation] if n is None else n)
     raise ValueError(f"unknown representation {representation!r}; choose one of {REPRESENTATIONS}")
 
 

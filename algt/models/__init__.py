@@ -23,7 +23,8 @@ input_size          None             side the (cropped) images are resized to in
 feature_size        None             features adaptively pooled to this side before the
                                      transformer (None: as the backbone gives them)
 representation      polyline         polyline | bezier
-points              None             polyline points (None: 20) / Bézier degree (None: 10)
+points              None             polyline points (None: 20) / Bézier degree (None: 10):
+                                     ``Representation.n`` (``algt.graph.representation``)
 hidden_dim          128              transformer width c
 enc_layers          4                n_enc
 dec_layers          4                n_dec
@@ -52,9 +53,8 @@ the matching cost (models with ``anchors`` only): the assignment then follows th
 ``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
 (``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier),
 ``aggregation`` nearest (the method's merge rule) | divergence (splits placed where the paths part,
-``algt.graph.aggregate``), and
-``representation``, which must be the model's: ``build_postprocess({**cfg["postprocess"],
-"representation": cfg["model"]["representation"]})``.
+``algt.graph.aggregate``). ``build_postprocess(cfg)`` takes the run config: its ``postprocess:``
+section, decoding the representation of its ``model:`` section.
 
 Model contract (``algt.models.algt``): ``model(images)`` with images (B, 3, H, W) float RGB in [0, 1]
 (the 512x512 context crops; the central input_crop resized to input_size and ImageNet-normalised
@@ -76,8 +76,7 @@ from __future__ import annotations
 
 from algt.graph.aggregate import DEFAULT_D_MAX, DEFAULT_P_MIN
 
-__all__ = ["MODEL_DEFAULTS", "LOSS_DEFAULTS", "POSTPROCESS_DEFAULTS", "resolve", "num_control_points",
-           "build_model", "build_criterion", "build_postprocess"]
+__all__ = ["MODEL_DEFAULTS", "LOSS_DEFAULTS", "POSTPROCESS_DEFAULTS", "resolve", "num_control_points", "build_model", "build_criterion", "build_postprocess"]
 
 MODEL_DEFAULTS = {
     "backbone": "pspnet+resnet50",
@@ -106,8 +105,7 @@ MODEL_DEFAULTS = {
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
                  "match_anchor": 0.0, "noobject_weight": 1.0}
 
-POSTPROCESS_DEFAULTS = {"representation": "polyline", "p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX,
-                        "curve_samples": 20, "aggregation": "nearest"}
+POSTPROCESS_DEFAULTS = {"p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX, "curve_samples": 20, "aggregation": "nearest"}
 
 
 def resolve(cfg: dict | None, defaults: dict, section: str) -> dict:
@@ -121,11 +119,9 @@ def resolve(cfg: dict | None, defaults: dict, section: str) -> dict:
 
 def num_control_points(cfg: dict | None) -> int:
     """n_cp of a model config: ``points`` (default 20) for a polyline, degree + 1 (default 11) for a Bézier."""
-    from algt.graph.curves import num_control_points as n_cp
+    from algt.graph.representation import Representation
 
-    cfg = resolve(cfg, MODEL_DEFAULTS, "model")
-    points = cfg["points"] if cfg["points"] is not None else (20 if cfg["representation"] == "polyline" else 10)
-    return n_cp(cfg["representation"], points)
+    return Representation.from_config(resolve(cfg, MODEL_DEFAULTS, "model")).num_control_points
 
 
 def build_model(cfg: dict | None = None):
@@ -152,7 +148,14 @@ def build_criterion(cfg: dict | None = None):
 
 
 def build_postprocess(cfg: dict | None = None):
-    """The ``postprocess:`` section plus the model's ``representation`` -> PostProcess."""
+    """A run config -> PostProcess: its ``postprocess:`` section, decoding the representation of
+    its ``model:`` section (either section may be missing: the defaults). Other sections are ignored."""
+    from algt.graph.representation import Representation
     from algt.models.algt import PostProcess
 
-    return PostProcess(**resolve(cfg, POSTPROCESS_DEFAULTS, "postprocess"))
+    cfg = dict(cfg or {})
+    if cfg and not {"model", "postprocess"} & set(cfg):
+        raise ValueError(f"build_postprocess takes a run config (its model: and postprocess: sections), "
+                         f"got keys {sorted(cfg)}")
+    return PostProcess(Representation.from_config(resolve(cfg.get("model"), MODEL_DEFAULTS, "model")),
+                       **resolve(cfg.get("postprocess"), POSTPROCESS_DEFAULTS, "postprocess"))

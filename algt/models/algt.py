@@ -26,7 +26,8 @@ from torch import nn
 from torchvision.ops import MLP
 
 from algt.graph.aggregate import AGGREGATION_RULES, DEFAULT_D_MAX, DEFAULT_P_MIN, aggregate_paths
-from algt.graph.curves import REPRESENTATIONS, decode_path, to_pixels
+from algt.graph.curves import to_pixels
+from algt.graph.representation import Representation
 from algt.models.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
 from algt.models.anchors import reference_paths
 from algt.models.position_encoding import PositionEncodingSine, encode_points
@@ -168,14 +169,12 @@ class PostProcess(nn.Module):
     ``points`` are every query's decoded path in ROI pixels (a polyline's points, or the Bézier
     curve sampled at ``curve_samples`` points), ``scores`` the existence probabilities, ``graph``
     the paths with score >= p_min aggregated (merge radius d_max px, ``aggregation`` rule) by
-    ``aggregate_paths``.
+    ``aggregate_paths``. ``representation``: the model's (``Representation.from_config(model_cfg)``).
     """
 
-    def __init__(self, representation: str = "polyline", p_min: float = DEFAULT_P_MIN,
+    def __init__(self, representation: Representation = Representation(), p_min: float = DEFAULT_P_MIN,
                  d_max: float = DEFAULT_D_MAX, curve_samples: int = 20, aggregation: str = "nearest"):
         super().__init__()
-        if representation not in REPRESENTATIONS:
-            raise ValueError(f"unknown representation {representation!r}; choose one of {REPRESENTATIONS}")
         self.representation = representation
         if aggregation not in AGGREGATION_RULES:
             raise ValueError(f"unknown postprocess.aggregation {aggregation!r}; choose one of {AGGREGATION_RULES}")
@@ -187,7 +186,7 @@ class PostProcess(nn.Module):
         params = to_pixels(outputs["pred_points"].float().cpu().numpy())  # (B, Q, n_cp, 2)
         results = []
         for image_scores, image_params in zip(scores, params):
-            paths = [decode_path(p, self.representation, self.curve_samples) for p in image_params]
+            paths = [self.representation.decode(p, self.curve_samples) for p in image_params]
             graph: nx.DiGraph = aggregate_paths(paths, image_scores, p_min=self.p_min, d_max=self.d_max,
                                                      rule=self.aggregation)
             results.append({"points": np.stack(paths), "scores": image_scores, "graph": graph})

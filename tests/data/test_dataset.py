@@ -6,12 +6,13 @@ from algt.data.dataset import SampleDirDataset, StepBatchSampler, augment_image,
 from algt.data.sample import FILE_KINDS
 from algt.graph.curves import to_pixels
 from algt.graph.paths import graph_paths_points
+from algt.graph.representation import Representation
 from helpers_engine import make_sample, write_samples
 
 
 def test_item_shapes_and_targets(tmp_path):
     write_samples(tmp_path, 2)
-    ds = SampleDirDataset(tmp_path, "polyline", 20)
+    ds = SampleDirDataset(tmp_path, Representation("polyline", 20))
     image, target = ds[0]
     assert image.shape == (3, 512, 512) and image.dtype == torch.float32
     assert 0.0 <= image.min() and image.max() <= 1.0
@@ -27,7 +28,7 @@ def test_item_shapes_and_targets(tmp_path):
 
 
 def test_bezier_targets():
-    _, target = sample_to_item(make_sample("a_0", 1), "bezier", 10)
+    _, target = sample_to_item(make_sample("a_0", 1), Representation("bezier", 10))
     assert target["points"].shape[1:] == (11, 2)
 
 
@@ -35,9 +36,9 @@ def test_augmentation_is_photometric_and_seeded():
     sample = make_sample("a_0", 1)
     cfg = {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.05, "blur_prob": 1.0,
            "blur_sigma": 1.5, "noise_std": 0.05, "enabled": True}
-    plain, t0 = sample_to_item(sample, "polyline", 20)
-    a, t1 = sample_to_item(sample, "polyline", 20, cfg, np.random.default_rng(3))
-    b, _ = sample_to_item(sample, "polyline", 20, cfg, np.random.default_rng(3))
+    plain, t0 = sample_to_item(sample, Representation("polyline", 20))
+    a, t1 = sample_to_item(sample, Representation("polyline", 20), cfg, np.random.default_rng(3))
+    b, _ = sample_to_item(sample, Representation("polyline", 20), cfg, np.random.default_rng(3))
     assert torch.equal(a, b) and not torch.equal(a, plain)
     assert torch.equal(t0["points"], t1["points"])  # the geometry is untouched
     assert 0.0 <= a.min() and a.max() <= 1.0
@@ -71,14 +72,14 @@ def test_view_is_the_models_crop_and_resize(tmp_path):
     from algt.models.algt import model_view
 
     sample = make_sample("a_0", 1)
-    full, t_full = sample_to_item(sample, "polyline", 20)
-    roi, t_roi = sample_to_item(sample, "polyline", 20, view=(256, None))
+    full, t_full = sample_to_item(sample, Representation("polyline", 20))
+    roi, t_roi = sample_to_item(sample, Representation("polyline", 20), view=(256, None))
     assert roi.shape == (3, 256, 256) and torch.equal(roi, full[:, 128:384, 128:384])  # the ROI itself
     assert torch.equal(t_roi["points"], t_full["points"])  # ROI-normalised: independent of the view
-    small, t_small = sample_to_item(sample, "polyline", 20, view=(320, 80))
+    small, t_small = sample_to_item(sample, Representation("polyline", 20), view=(320, 80))
     assert small.shape == (3, 80, 80) and t_small["sdf_context"].shape == (80, 80)
     torch.testing.assert_close(small, model_view(full[None], 320, 80)[0])
-    _, no_sdf = sample_to_item(sample, "polyline", 20, with_sdf=False)
+    _, no_sdf = sample_to_item(sample, Representation("polyline", 20), with_sdf=False)
     assert "sdf_context" not in no_sdf and "sdf_ego_context" not in no_sdf
 
 

@@ -4,9 +4,10 @@ import pytest
 from shapely.geometry import LineString, Point
 from shapely.ops import unary_union
 
-from algt.pipeline import oracle_graph
 from algt.graph.aggregate import aggregate_paths
 from algt.graph.paths import graph_paths_points
+from algt.graph.representation import Representation
+from algt.pipeline import oracle_graph
 
 
 def _positions_edges(g):
@@ -26,7 +27,7 @@ def test_oracle_nodes_stay_on_the_real_curves(real_graphs, representation, n, li
     distances = []
     for g in real_graphs:
         union = unary_union([LineString(p) if len(p) > 1 else Point(p[0]) for p in graph_paths_points(g)])
-        pred = oracle_graph(g, representation, n, d_max=8.0)
+        pred = oracle_graph(g, Representation(representation, n), d_max=8.0)
         distances += [union.distance(Point(p)) for _, p in pred.nodes(data="pos")]
     # measured: polyline-20 max 2e-14 px; Bezier-10 p99 0.7 px, max 2.5 px
     assert max(distances) < limit
@@ -109,7 +110,7 @@ def test_divergence_rule_oracle_on_the_real_graphs_finds_the_splits(real_graphs)
     for g in real_graphs[:150]:
         gt = np.array([g.nodes[n]["pos"] for n in g if g.out_degree(n) >= 2]).reshape(-1, 2)
         for rule, out in errors.items():
-            pred = oracle_graph(g, "polyline", 20, 8.0, aggregation=rule)
+            pred = oracle_graph(g, Representation("polyline", 20), 8.0, aggregation=rule)
             found = np.array([pred.nodes[n]["pos"] for n in pred if pred.out_degree(n) >= 2]).reshape(-1, 2)
             if len(gt) and len(found):
                 cost = np.linalg.norm(gt[:, None] - found[None], axis=2)

@@ -43,7 +43,7 @@ def test_bad_images_and_config_keys_are_clear_errors():
     with pytest.raises(ValueError, match="num_querys"):
         build_model({"num_querys": 5})
     with pytest.raises(ValueError, match="representation"):
-        build_postprocess({"representation": "spline"})
+        build_postprocess({"model": {"representation": "spline"}})
     assert "backbone" in MODEL_DEFAULTS and MODEL_DEFAULTS["num_queries"] == 10
 
 
@@ -64,7 +64,7 @@ def test_regressor_freezing_survives_train_mode():
 def test_postprocess_gives_graphs_in_roi_pixels():
     outputs = {"pred_logits": torch.tensor([[5.0, -5.0], [-5.0, -5.0]]),
                "pred_points": torch.stack([torch.linspace(0.9, 0.1, 20)] * 2, dim=1).expand(2, 2, 20, 2) * 0.5 + 0.25}
-    results = build_postprocess({"p_min": 0.5})(outputs)
+    results = build_postprocess({"postprocess": {"p_min": 0.5}})(outputs)
     assert len(results) == 2
     first, second = results
     assert first["points"].shape == (2, 20, 2) and np.allclose(first["points"][0, 0], [0.7 * 256] * 2)
@@ -74,7 +74,7 @@ def test_postprocess_gives_graphs_in_roi_pixels():
     assert pos.min() >= 0.25 * 256 - 1e-6 and pos.max() <= 0.75 * 256 + 1e-6
     assert second["graph"].number_of_nodes() == 0  # nothing above p_min
 
-    bezier = build_postprocess({"representation": "bezier", "curve_samples": 7})(
+    bezier = build_postprocess({"model": {"representation": "bezier"}, "postprocess": {"curve_samples": 7}})(
         {"pred_logits": torch.ones(1, 1), "pred_points": torch.rand(1, 1, 4, 2)})[0]
     assert bezier["points"].shape == (1, 7, 2)
 
