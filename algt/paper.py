@@ -252,7 +252,7 @@ def measure_step_rates(training: Training, steps: int = 5, device=None) -> dict[
 
     from algt import models
     from algt.engine import autocast, build_optimizer
-    from algt.models.algt import view_side
+    from algt.data.view import view_side
 
     cfg = training.config
     device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))

@@ -143,7 +143,7 @@ def write_demo_report(out_dir: Path, run: Mapping, oracle, eval_dir: Path) -> No
     shown = ids[:: max(1, len(ids) // 6)][:6]
     items = []
     for sid in shown:
-        sample = read_sample(eval_dir, sid, with_targets=False)
+        sample = read_sample(eval_dir, sid, with_masks=False)
         pred = predictions[sid]
         items.append({"rgb_context": sample.rgb_context, "gt": sample.graph, "graph": pred["graph"],
                       "proposals": pred["points"], "scores": pred["scores"],
@@ -153,7 +153,7 @@ def write_demo_report(out_dir: Path, run: Mapping, oracle, eval_dir: Path) -> No
     worst = sorted(ids, key=lambda s: np.nan_to_num(per_sample[s][1]["apls"], nan=0.0))[:4]
     make_directory(out_dir / "failures")
     for sid in worst:
-        sample = read_sample(eval_dir, sid, with_targets=False)
+        sample = read_sample(eval_dir, sid, with_masks=False)
         pred = predictions[sid]
         m = per_sample[sid][1]
         render_prediction(out_dir / "failures" / f"{sid}.png", sample.rgb_context, pred["points"], pred["scores"],

@@ -62,7 +62,7 @@ def bench_config(path: Path, steps: int, batch: int, peak: float) -> None:
     from algt import models
     from algt.config import load_config
     from algt.engine import build_optimizer
-    from algt.models.algt import view_side
+    from algt.data.view import view_side
 
     cfg = load_config(path, ["model.pretrained=false"])  # weights do not change the speed
     model = models.build_model(dict(cfg["model"]))

@@ -56,7 +56,7 @@ def main() -> None:
     rep, n = Representation.from_config(cfg["model"]), cfg["postprocess"]["curve_samples"]
     radii = args.d_max or [cfg["postprocess"]["d_max"]]
     rules = args.aggregation or [cfg["postprocess"].get("aggregation", "nearest")]
-    dataset = SampleDirDataset(args.samples, rep, with_targets=False,
+    dataset = SampleDirDataset(args.samples, rep, with_masks=False,
                                view=(cfg["model"]["input_crop"], cfg["model"]["input_size"]))
     indices = range(min(args.limit, len(dataset)) if args.limit else len(dataset))
     loader = torch.utils.data.DataLoader(torch.utils.data.Subset(dataset, list(indices)), batch_size=16,

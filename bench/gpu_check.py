@@ -37,7 +37,7 @@ def synthetic_items(cfg: dict, count: int, device: torch.device):
     view = (m["input_crop"], m["input_size"])
     images, targets, contexts = [], [], []
     for _, sample in generate_samples(count, seed=1, split="train"):
-        image, target = sample_to_item(sample, Representation.from_config(m), view=view, with_sdf=True)
+        image, target = sample_to_item(sample, Representation.from_config(m), view=view, with_masks=True)
         images.append(image.to(device))
         targets.append({k: (v.to(device) if torch.is_tensor(v) else v) for k, v in target.items()})
         contexts.append(torch.from_numpy(sample.rgb_context.copy()).permute(2, 0, 1).float().div(255.0))

@@ -62,7 +62,7 @@ def test_overfit_a_few_samples_learns_existence(sample_dir, tmp_path, variant):
     prior = np.mean([r["exist_prior"] for r in last])
     assert exist < 0.25 * prior, f"loss_exist {exist:.3f} vs constant-prior BCE {prior:.3f}"
 
-    dataset = SampleDirDataset(sample_dir, Representation("polyline", 8), with_targets=False, view=(None, 64))
+    dataset = SampleDirDataset(sample_dir, Representation("polyline", 8), with_masks=False, view=(None, 64))
     loader = torch.utils.data.DataLoader(dataset, batch_size=4, collate_fn=collate_fn)
     from algt.models import build_postprocess
 

@@ -86,7 +86,7 @@ def run(args) -> int:
     save_benchmark_pickle(to_submission({sid: p["graph"] for sid, p in predictions.items()}, keys), args.out)
     if args.viz:
         for sid, pred in predictions.items():
-            sample = read_sample(args.samples, sid, with_targets=False)
+            sample = read_sample(args.samples, sid, with_masks=False)
             render_prediction(Path(args.viz) / f"{sid}-pred.png", sample.rgb_context, pred["points"], pred["scores"],
                               pred["graph"], gt=sample.graph, title=sid)
     console.print(f"wrote {len(predictions)} predictions to {args.out}"

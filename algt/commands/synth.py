@@ -79,7 +79,7 @@ def run(args) -> int:
         from algt.fileio import atomic_write, png_bytes
 
         ids = list_samples(out_dir)[:16]
-        sheet = contact_sheet([read_sample(out_dir, i, with_targets=False) for i in ids])
+        sheet = contact_sheet([read_sample(out_dir, i, with_masks=False) for i in ids])
         path = out_dir / "preview.png"
         atomic_write(path, png_bytes(sheet, path))
         console.print(f"contact sheet: {path}")

@@ -3,7 +3,7 @@
 One item is ``(image, target)``:
 
 * ``image``: float32 tensor (3, 512, 512) in [0, 1], the RGB context crop, or, with a ``view``
-  ``(input_crop, input_size)``, the model's view of it (:func:`algt.models.algt.model_view`:
+  ``(input_crop, input_size)``, the model's view of it (:func:`algt.data.view.model_view`:
   (3, s, s)), made before augmentation so that it is cheap at a small model input;
 * ``target``: dict with ``points`` float32 (K, n_cp, 2), the K maximal GT paths in the model's
   representation, normalised to [0, 1] of the ROI (``x / 256``, ``y / 256``); ``sdf_context`` and
@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, Sampler
 
 from algt.data.sample import Sample, list_samples, read_sample
+from algt.data.view import View, model_view
 from algt.graph.curves import to_normalised
 from algt.graph.paths import graph_paths_points
 from algt.graph.representation import Representation
@@ -70,17 +71,12 @@ def augment_image(image: torch.Tensor, cfg: Mapping, rng: np.random.Generator) -
     return image.clamp_(0.0, 1.0)
 
 
-View = tuple  # (input_crop, input_size) of the model (algt.models.algt.model_view); None values: no-op
-
-
 def sample_to_item(sample: Sample, representation: Representation, augment: Mapping | None = None,
                    rng: np.random.Generator | None = None, view: View | None = None,
-                   with_sdf: bool = True) -> tuple[torch.Tensor, dict]:
+                   with_masks: bool = True) -> tuple[torch.Tensor, dict]:
     """A :class:`Sample` -> ``(image, target)`` (module docstring): GT paths encoded in
     ``representation``, in the model's ``view`` if given, then augmented if ``augment`` is on;
-    without the SDF targets if not ``with_sdf``."""
-    from algt.models.algt import model_view
-
+    without the SDF targets if not ``with_masks``."""
     rgb = np.asarray(sample.rgb_context)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] != rgb.shape[1]:
         raise ValueError(f"sample {sample.sample_id}: expected an RGB context image (512, 512, 3), got {rgb.shape}")
@@ -96,7 +92,7 @@ def sample_to_item(sample: Sample, representation: Representation, augment: Mapp
         "graph": sample.graph,
         "sample_id": sample.sample_id,
     }
-    for key in ("sdf_context", "sdf_ego_context") if with_sdf else ():
+    for key in ("sdf_context", "sdf_ego_context") if with_masks else ():
         sdf = torch.from_numpy(np.asarray(getattr(sample, key), dtype=np.float32) / 255.0)
         target[key] = model_view(sdf, crop, size)
     return image, target
@@ -113,7 +109,7 @@ class SampleDirDataset(Dataset):
     """
 
     def __init__(self, root: str | os.PathLike, representation: Representation = Representation(),
-                 augment: Mapping | None = None, with_targets: bool = True, view: View | None = None,
+                 augment: Mapping | None = None, with_masks: bool = True, view: View | None = None,
                  cache: bool = False):
         self.root = os.fspath(root)
         self.ids = list_samples(root)
@@ -121,7 +117,7 @@ class SampleDirDataset(Dataset):
             raise FileNotFoundError(f"{root}: no complete samples (*-graph.gpickle) in this directory")
         self.representation = representation
         self.augment = augment
-        self.with_targets = with_targets
+        self.with_masks = with_masks
         self.view = view
         self._cache: dict[int, tuple[torch.Tensor, dict]] | None = {} if cache else None
 
@@ -132,8 +128,8 @@ class SampleDirDataset(Dataset):
         i, seed = index if isinstance(index, tuple) else (index, None)
         item = self._cache.get(i) if self._cache is not None else None
         if item is None:
-            sample = read_sample(self.root, self.ids[i], with_targets=self.with_targets)
-            item = sample_to_item(sample, self.representation, view=self.view, with_sdf=self.with_targets)
+            sample = read_sample(self.root, self.ids[i], with_masks=self.with_masks)
+            item = sample_to_item(sample, self.representation, view=self.view, with_masks=self.with_masks)
             if self._cache is not None:
                 self._cache[i] = item
         image, target = item

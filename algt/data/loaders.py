@@ -15,8 +15,8 @@ from typing import Iterator, Mapping
 import torch
 from torch.utils.data import DataLoader
 
-from algt.data.dataset import (SampleDirDataset, StepBatchSampler, SyntheticStreamDataset, View, collate_fn,
-                               sample_to_item)
+from algt.data.dataset import SampleDirDataset, StepBatchSampler, SyntheticStreamDataset, collate_fn, sample_to_item
+from algt.data.view import View
 from algt.graph.representation import Representation
 
 __all__ = ["train_batches", "build_val_loader", "sample_dir_loader"]
@@ -28,7 +28,7 @@ def sample_dir_loader(sample_dir: str | os.PathLike, view: View | None = None, b
     """Batches ``(images (B, 3, s, s), targets)`` of the samples of ``sample_dir`` in
     :func:`algt.data.sample.list_samples` order, without the SDF masks; ``view``: the model's
     ``(input_crop, input_size)``; ``representation``: the GT paths' encoding in the targets."""
-    dataset = SampleDirDataset(sample_dir, representation, with_targets=False, view=view, cache=cache)
+    dataset = SampleDirDataset(sample_dir, representation, with_masks=False, view=view, cache=cache)
     return DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_fn, num_workers=num_workers)
 
 
@@ -62,8 +62,8 @@ def train_batches(cfg: Mapping, start_step: int, rank: int = 0, world: int = 1) 
     if not data["train_dir"]:
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")
     # the SDF target images are read only when a stage trains the regressor masks
-    masks = any({**cfg["loss"], **s["losses"]}["mask_weight"] > 0 for s in cfg["stages"])
-    dataset = SampleDirDataset(data["train_dir"], rep, augment, with_targets=masks, view=view,
+    with_masks = any({**cfg["loss"], **s["losses"]}["mask_weight"] > 0 for s in cfg["stages"])
+    dataset = SampleDirDataset(data["train_dir"], rep, augment, with_masks=with_masks, view=view,
                                cache=bool(data["cache"]))
     sampler = StepBatchSampler(len(dataset), int(data["batch_size"]), int(cfg["seed"]), start_step, rank, world)
     return iter(DataLoader(dataset, batch_sampler=sampler, collate_fn=collate_fn, num_workers=workers,
@@ -82,7 +82,7 @@ def build_val_loader(cfg: Mapping) -> DataLoader | None:
         from algt.data.synthetic import generate_samples
 
         samples = generate_samples(int(data["val_samples"]), seed=int(cfg["seed"]), split="eval")
-        dataset = _ListDataset([sample_to_item(s, rep, view=view, with_sdf=False) for _, s in samples])
+        dataset = _ListDataset([sample_to_item(s, rep, view=view, with_masks=False) for _, s in samples])
     else:
         return None
     return DataLoader(dataset, batch_size=int(data["batch_size"]), shuffle=False, collate_fn=collate_fn,

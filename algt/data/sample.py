@@ -417,8 +417,9 @@ def _read_png(path: Path, shape: tuple[int, ...]) -> np.ndarray:
     return cv2.cvtColor(array, cv2.COLOR_BGR2RGB) if len(shape) == 3 else array
 
 
-def read_sample(sample_dir: str | os.PathLike, sample_id: str, with_targets: bool = True) -> Sample:
-    """Read one sample; missing or malformed files raise an error naming the file."""
+def read_sample(sample_dir: str | os.PathLike, sample_id: str, with_masks: bool = True) -> Sample:
+    """Read one sample; missing or malformed files raise an error naming the file. ``with_masks``:
+    also read the SDF and drivable masks (False: blank masks, three PNG decodes fewer)."""
     d = Path(sample_dir)
     c = CONTEXT_SIZE
     rgb_context = _read_png(_path(d, sample_id, "rgb_context"), (c, c, 3))
@@ -433,9 +434,9 @@ def read_sample(sample_dir: str | os.PathLike, sample_id: str, with_targets: boo
     return Sample(
         sample_id=sample_id,
         rgb_context=rgb_context,
-        sdf_context=_read_png(_path(d, sample_id, "sdf_context"), (c, c)) if with_targets else blank,
-        sdf_ego_context=_read_png(_path(d, sample_id, "sdf_ego_context"), (c, c)) if with_targets else blank,
-        drivable=_read_png(_path(d, sample_id, "drivable"), (c, c)) if with_targets else blank,
+        sdf_context=_read_png(_path(d, sample_id, "sdf_context"), (c, c)) if with_masks else blank,
+        sdf_ego_context=_read_png(_path(d, sample_id, "sdf_ego_context"), (c, c)) if with_masks else blank,
+        drivable=_read_png(_path(d, sample_id, "drivable"), (c, c)) if with_masks else blank,
         graph=graph,
     )
 

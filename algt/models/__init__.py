@@ -58,7 +58,7 @@ section, decoding the representation of its ``model:`` section.
 
 Model contract (``algt.models.algt``): ``model(images)`` with images (B, 3, H, W) float RGB in [0, 1]
 (the 512x512 context crops; the central input_crop resized to input_size and ImageNet-normalised
-inside, or images already in that view, ``algt.models.algt.model_view``) returns
+inside, or images already in that view, ``algt.data.view.model_view``) returns
 ``pred_logits`` (B, Q), ``pred_points`` (B, Q, n_cp, 2) in [0, 1] of the ROI (x/256, y/256) and, when
 ``model.has_regressor``, ``context_mask``/``ego_mask`` logits (B, 1, s, s) over the context crop
 (s = input_size or H). ``model.forward_masks(images)`` runs only the regressor;

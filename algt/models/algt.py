@@ -1,7 +1,7 @@
 """The ALGT model (backbone -> DETR path predictor) and its post-processing.
 
 ``ALGT.forward(images)``: images (B, 3, H, W) float RGB in [0, 1]: the 512x512 context crops, which
-the model turns into its view (:func:`model_view`: the central ``input_crop`` px, resized to
+the model turns into its view (:func:`algt.data.view.model_view`: the central ``input_crop`` px, resized to
 ``input_size``), or images already in that view (side = the view's side, e.g. from a dataset built
 with the same view). ImageNet-normalised inside. Returns
 
@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 from torchvision.ops import MLP
 
+from algt.data.view import model_view
 from algt.graph.aggregate import AGGREGATION_RULES, DEFAULT_D_MAX, DEFAULT_P_MIN, aggregate_paths
 from algt.graph.curves import to_pixels
 from algt.graph.representation import Representation
@@ -33,35 +34,7 @@ from algt.models.anchors import reference_paths
 from algt.models.position_encoding import PositionEncodingSine, encode_points
 from algt.models.transformer import Transformer
 
-__all__ = ["ALGT", "PostProcess", "model_view", "view_side"]
-
-
-def view_side(side: int, input_crop: int | None, input_size: int | None) -> int:
-    """Side (px) of the model's view of a context crop of side ``side``."""
-    return input_size or (min(input_crop, side) if input_crop else side)
-
-
-def model_view(images: torch.Tensor, input_crop: int | None, input_size: int | None) -> torch.Tensor:
-    """The model's view of context crops: (..., H, H) -> (..., s, s), s = :func:`view_side`.
-
-    The central ``input_crop`` x ``input_crop`` px (the context's centre is the ROI's: 256 keeps
-    exactly the ROI), then resized to ``input_size`` (bilinear, antialiased). Works on images
-    (B, 3, H, H) or (3, H, H) and on masks (B, 1, H, H) or (H, H); an input whose side is already
-    the view's is returned as is. ROI-normalised coordinates do not depend on the view.
-    """
-    side = images.shape[-1]
-    target = view_side(side, input_crop, input_size)
-    if side == target:
-        return images
-    if input_crop and side > input_crop:
-        lo = (side - input_crop) // 2
-        images = images[..., lo:lo + input_crop, lo:lo + input_crop]
-    if images.shape[-1] != target:
-        shape = images.shape
-        flat = images.reshape(-1, 1, *shape[-2:]) if images.dim() != 4 else images
-        flat = F.interpolate(flat, size=(target, target), mode="bilinear", align_corners=False, antialias=True)
-        images = flat.reshape(*shape[:-2], target, target)
-    return images
+__all__ = ["ALGT", "PostProcess"]
 
 
 class ALGT(nn.Module):

@@ -69,7 +69,7 @@ def test_missing_and_bad_files_are_named(tmp_path):
 
 
 def test_view_is_the_models_crop_and_resize(tmp_path):
-    from algt.models.algt import model_view
+    from algt.data.view import model_view
 
     sample = make_sample("a_0", 1)
     full, t_full = sample_to_item(sample, Representation("polyline", 20))
@@ -79,7 +79,7 @@ def test_view_is_the_models_crop_and_resize(tmp_path):
     small, t_small = sample_to_item(sample, Representation("polyline", 20), view=(320, 80))
     assert small.shape == (3, 80, 80) and t_small["sdf_context"].shape == (80, 80)
     torch.testing.assert_close(small, model_view(full[None], 320, 80)[0])
-    _, no_sdf = sample_to_item(sample, Representation("polyline", 20), with_sdf=False)
+    _, no_sdf = sample_to_item(sample, Representation("polyline", 20), with_masks=False)
     assert "sdf_context" not in no_sdf and "sdf_ego_context" not in no_sdf
 
 
@@ -87,8 +87,8 @@ def test_cache_reads_each_sample_once_and_keeps_it_unaugmented(tmp_path):
     ids = write_samples(tmp_path, 2)
     aug = {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.0, "blur_prob": 0.0,
            "blur_sigma": 0.0, "noise_std": 0.05, "enabled": True}
-    cached = SampleDirDataset(tmp_path, augment=aug, with_targets=False, view=(None, 64), cache=True)
-    plain = SampleDirDataset(tmp_path, augment=aug, with_targets=False, view=(None, 64))
+    cached = SampleDirDataset(tmp_path, augment=aug, with_masks=False, view=(None, 64), cache=True)
+    plain = SampleDirDataset(tmp_path, augment=aug, with_masks=False, view=(None, 64))
     first = cached[(0, 7)][0]
     for path in tmp_path.glob(f"{ids[0]}-*"):
         path.unlink()  # a second read of sample 0 would now fail: the cache must serve it

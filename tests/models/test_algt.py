@@ -104,7 +104,7 @@ def test_tiny_model_fits_one_sample():
 
 
 def test_input_crop_views_the_context_centre():
-    from algt.models.algt import model_view
+    from algt.data.view import model_view
 
     torch.manual_seed(0)
     model = build_model({**TINY, "backbone": "resnet18", "feature_size": None, "input_crop": 256,
