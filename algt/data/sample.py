@@ -55,6 +55,7 @@ __all__ = [
     "sdf_from_graph",
     "node_heading",
     "noisy_pose",
+    "SampleRejected",
     "extract_sample",
     "SplitQuota",
     "write_sample",
@@ -294,6 +295,11 @@ def noisy_pose(graph: nx.DiGraph, node: Hashable, rng: np.random.Generator,
     return float(x + dx), float(y + dy), float(h + dh)
 
 
+class SampleRejected(ValueError):
+    """A pose where no sample is cut (too few successor nodes, or refused by ``accept``); the
+    message is the reason."""
+
+
 def extract_sample(
     sample_id: str,
     lane_graph: nx.DiGraph,
@@ -304,8 +310,9 @@ def extract_sample(
     centerline_reader: WindowReader | None = None,
     min_nodes: int = 10,
     accept: Callable[[nx.DiGraph], bool] | None = None,
-) -> Sample | str:
-    """Cut one sample at ``pose`` (world px, radians); return it, or the reason it is rejected.
+) -> Sample:
+    """Cut one sample at ``pose`` (world px, radians); :class:`SampleRejected` (its message the
+    reason) when the pose gives none.
 
     ``lane_graph`` is the world lane graph (pos in world px). The all-lanes SDF comes from the
     warped ``centerline_reader`` raster when given (real data), else from ``lane_graph`` itself.
@@ -317,9 +324,9 @@ def extract_sample(
     tree = [n for n, d in reach.items() if d <= SUCCESSOR_RADIUS_PX]  # = the 300 px Dijkstra's order
     roi_graph = crop_to_roi(graph_to_frame(lane_graph.subgraph(tree), m, offset=ROI_OFFSET))
     if roi_graph.number_of_nodes() < min_nodes:
-        return f"only {roi_graph.number_of_nodes()} successor nodes in the ROI (need {min_nodes})"
+        raise SampleRejected(f"only {roi_graph.number_of_nodes()} successor nodes in the ROI (need {min_nodes})")
     if accept is not None and not accept(roi_graph):
-        return "rejected by accept()"
+        raise SampleRejected("rejected by accept()")
     roi_graph = bfs_relabel(roi_graph, ego_node)
 
     if centerline_reader is not None:

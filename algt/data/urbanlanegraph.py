@@ -51,6 +51,7 @@ import numpy as np
 
 from algt.data.sample import (
     FILE_KINDS,
+    SampleRejected,
     SplitQuota,
     extract_sample,
     noisy_pose,
@@ -427,15 +428,17 @@ def prepare_tile(plan: TilePlan, rasters: dict[str, DiskRaster], out_dir: str | 
             stats.sample_ids.append(sid)
         else:
             pose = noisy_pose(graph, node, _rng(seed, plan.tile_id, 1, walk_no, step))
-            sample = extract_sample(sid, graph, node, pose, rgb, drivable, centerlines, MIN_NODES)
-            if isinstance(sample, str):
-                stats.rejected[_reason_key(sample)] += 1
-            elif not quota.accept(sample.graph):
-                stats.rejected[f"no split node (share capped at {NO_SPLIT_SHARE:.0%})"] += 1
+            try:
+                sample = extract_sample(sid, graph, node, pose, rgb, drivable, centerlines, MIN_NODES)
+            except SampleRejected as exc:
+                stats.rejected[_reason_key(str(exc))] += 1
             else:
-                write_sample(out_dir, sample)
-                stats.written += 1
-                stats.sample_ids.append(sid)
+                if not quota.accept(sample.graph):
+                    stats.rejected[f"no split node (share capped at {NO_SPLIT_SHARE:.0%})"] += 1
+                else:
+                    write_sample(out_dir, sample)
+                    stats.written += 1
+                    stats.sample_ids.append(sid)
         if on_attempt is not None:
             on_attempt()
     return stats

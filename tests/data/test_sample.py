@@ -6,6 +6,7 @@ import pytest
 
 from algt.data.sample import (
     EGO_CONTEXT_XY,
+    SampleRejected,
     SplitQuota,
     array_reader,
     ego_affine,
@@ -44,7 +45,6 @@ def test_ego_affine_puts_the_ego_at_the_bottom_centre_facing_up():
 def test_extracted_sample_geometry_and_files(tmp_path):
     g, image = _world()
     sample = extract_sample("s1", g, 5, (165.0, 500.0, 0.0), array_reader(image), array_reader(image[..., 0]))
-    assert not isinstance(sample, str)
     pos = np.array([p for _, p in sample.graph.nodes(data="pos")])
     np.testing.assert_allclose(sample.graph.nodes[0]["pos"], [128.0, 255.0], atol=1e-9)
     assert np.all((pos >= 0) & (pos < 256))
@@ -63,8 +63,8 @@ def test_extracted_sample_geometry_and_files(tmp_path):
 
 def test_rejection_and_bad_files(tmp_path):
     g, image = _world()
-    reason = extract_sample("s2", g, 78, (1114.0, 500.0, 0.0), array_reader(image), array_reader(image[..., 0]))
-    assert isinstance(reason, str) and "successor nodes" in reason
+    with pytest.raises(SampleRejected, match="successor nodes in the ROI"):
+        extract_sample("s2", g, 78, (1114.0, 500.0, 0.0), array_reader(image), array_reader(image[..., 0]))
     g2, _ = _world()
     sample = extract_sample("s3", g2, 5, (165.0, 500.0, 0.0), array_reader(image), array_reader(image[..., 0]))
     write_sample(tmp_path, sample)

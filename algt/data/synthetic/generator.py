@@ -16,8 +16,8 @@ from typing import Iterator
 
 import numpy as np
 
-from algt.data.sample import (Sample, SplitQuota, array_reader, extract_sample, noisy_pose, sample_exists,
-                              write_annotations, write_sample)
+from algt.data.sample import (Sample, SampleRejected, SplitQuota, array_reader, extract_sample, noisy_pose,
+                              sample_exists, write_annotations, write_sample)
 from algt.data.synthetic.render import centerline_raster, render_world
 from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
 from algt.fileio import make_directory
@@ -61,8 +61,9 @@ def world_samples(seed: int, split: str, world_index: int) -> Iterator[tuple[str
         for node in rng.permutation(np.asarray(world.ego_candidates)):
             pose = noisy_pose(world.lane_graph, int(node), rng)
             sid = sample_id(seed, split, world_index, made)
-            sample = extract_sample(sid, world.lane_graph, int(node), pose, accept=quota.accept, **readers)
-            if isinstance(sample, str):
+            try:
+                sample = extract_sample(sid, world.lane_graph, int(node), pose, accept=quota.accept, **readers)
+            except SampleRejected:
                 continue
             yield style_name, sample
             made += 1

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from algt.data.sample import array_reader, extract_sample, node_heading
+from algt.data.sample import SampleRejected, array_reader, extract_sample, node_heading
 from algt.data.synthetic.world import EGO_MARGIN_PX, NODE_SPACING_PX, build_world
 
 
@@ -51,9 +51,10 @@ def test_exact_pose_puts_ego_at_roi_bottom_centre_facing_up(world):
     done = 0
     for node in world.ego_candidates[::90]:
         x, y = g.nodes[node]["pos"]
-        sample = extract_sample("t", g, node, (x, y, node_heading(g, node)), blank,
-                                array_reader(np.zeros((4, 4), np.uint8)))
-        if isinstance(sample, str):
+        try:
+            sample = extract_sample("t", g, node, (x, y, node_heading(g, node)), blank,
+                                    array_reader(np.zeros((4, 4), np.uint8)))
+        except SampleRejected:
             continue
         ego = sample.graph.nodes[0]["pos"]
         assert np.allclose(ego, [128, 255], atol=1e-6)
