@@ -13,8 +13,9 @@ import pytest
 from PIL import Image
 
 from algt.cli import main
+from algt.data.rasters import DiskRaster, png_to_npy
 from algt.data.sample import list_samples, read_sample
-from algt.data.urbanlanegraph import DiskRaster, png_to_npy, prepare_city, random_walk, walk_attempts
+from algt.data.urbanlanegraph import prepare_city, random_walk, walk_attempts
 from algt.graph.io import load_benchmark_pickle
 from urbanlanegraph_city import LANE_RGB, make_city
 
