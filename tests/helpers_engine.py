@@ -5,7 +5,8 @@ from __future__ import annotations
 import networkx as nx
 import numpy as np
 
-from algt.data.sample import Sample, draw_graph_mask, sdf_from_graph, write_sample
+from algt.data.extract import draw_graph_mask, sdf_from_graph
+from algt.data.sample import Sample, write_sample
 
 TINY_MODEL = [
     "model.backbone=efficientnet_lite0", "model.pretrained=false", "model.input_size=64", "model.hidden_dim=32",

@@ -16,8 +16,8 @@ The raw layout (as distributed), for one city::
 Sample generation follows the benchmark's own successor-LGP preparation: a walk starts at every
 node with in-degree 0 of a tile graph and follows random successors (at most 5000 steps); its
 last 50 nodes are dropped; a sample is attempted at every second walk node, with the ego on that
-node heading along its outgoing edge plus pose noise (:func:`algt.data.sample.noisy_pose`). The
-crop, targets, rejection rules and file set are those of :func:`algt.data.sample.extract_sample`.
+node heading along its outgoing edge plus pose noise (:func:`algt.data.extract.noisy_pose`). The
+crop, targets, rejection rules and file set are those of :func:`algt.data.extract.extract_sample`.
 
 Differences from the original script, all deliberate:
 
@@ -28,7 +28,7 @@ Differences from the original script, all deliberate:
   index / 2), not written samples, so an id never changes when another sample is rejected;
 * a walk that revisits a node ends there (lane graphs may contain cycles);
 * the share of samples without a split node is capped per tile by
-  :class:`algt.data.sample.SplitQuota` (hence at most that share overall);
+  :class:`algt.data.extract.SplitQuota` (hence at most that share overall);
 * bounded memory: each city PNG is decoded once, streaming, into an uncompressed ``.npy`` cache
   on disk and windows are read from it row by row (:mod:`algt.data.rasters`), so
   no process ever holds a whole city image.
@@ -48,16 +48,8 @@ import networkx as nx
 import numpy as np
 
 from algt.data.rasters import DiskRaster, cached_raster
-from algt.data.sample import (
-    FILE_KINDS,
-    SampleRejected,
-    SplitQuota,
-    extract_sample,
-    noisy_pose,
-    sample_exists,
-    write_annotations,
-    write_sample,
-)
+from algt.data.extract import SampleRejected, SplitQuota, extract_sample, noisy_pose
+from algt.data.sample import FILE_KINDS, sample_exists, write_annotations, write_sample
 from algt.fileio import remove_stale_temporaries
 from algt.graph.io import GraphFileError, load_benchmark_pickle, load_graph_pickle, node_positions
 

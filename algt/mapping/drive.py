@@ -2,7 +2,7 @@
 
 Poses are ``(x, y, heading)`` in image pixels (0.15 m/px) and radians (image axes, y down). For
 each pose, the 512x512 context crop rotated so that the pose faces up (exactly as the samples
-are cut, :func:`algt.data.sample.ego_affine`) goes to the driver, which returns a successor
+are cut, :func:`algt.data.extract.ego_affine`) goes to the driver, which returns a successor
 graph in ROI pixels; the graph is mapped back to image pixels and merged into one
 :class:`~algt.mapping.graph.GlobalGraph` (nodes within the merge radius fused, positions
 averaged, edges directed). Every new leaf of the merged graph that lies inside the image and is
@@ -32,8 +32,15 @@ import networkx as nx
 import numpy as np
 from scipy.spatial import cKDTree
 
-from algt.data.sample import (SUCCESSOR_RADIUS_PX, array_reader, crop_to_roi, ego_affine, graph_to_frame,
-                              reach_distances, warp_window)
+from algt.data.extract import (
+    SUCCESSOR_RADIUS_PX,
+    array_reader,
+    crop_to_roi,
+    ego_affine,
+    graph_to_frame,
+    reach_distances,
+    warp_window,
+)
 from algt.graph import ROI_OFFSET
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle

@@ -4,18 +4,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from algt.data.sample import (
-    EGO_CONTEXT_XY,
-    SampleRejected,
-    SplitQuota,
-    array_reader,
-    ego_affine,
-    extract_sample,
-    list_samples,
-    read_sample,
-    sample_exists,
-    write_sample,
-)
+from algt.data.extract import EGO_CONTEXT_XY, SampleRejected, SplitQuota, array_reader, ego_affine, extract_sample
+from algt.data.sample import list_samples, read_sample, sample_exists, write_sample
 
 
 def _world():

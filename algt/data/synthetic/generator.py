@@ -16,8 +16,8 @@ from typing import Iterator
 
 import numpy as np
 
-from algt.data.sample import (Sample, SampleRejected, SplitQuota, array_reader, extract_sample, noisy_pose,
-                              sample_exists, write_annotations, write_sample)
+from algt.data.extract import SampleRejected, SplitQuota, array_reader, extract_sample, noisy_pose
+from algt.data.sample import Sample, sample_exists, write_annotations, write_sample
 from algt.data.synthetic.render import centerline_raster, render_world
 from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
 from algt.fileio import make_directory

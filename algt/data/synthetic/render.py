@@ -15,7 +15,7 @@ import math
 import cv2
 import numpy as np
 
-from algt.data.sample import SDF_LINE_PX
+from algt.data.extract import SDF_LINE_PX
 from algt.data.synthetic.styles import Style
 from algt.data.synthetic.world import World, _cut, _normals
 from algt.graph.curves import arc_length

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from algt.data.sample import SampleRejected, array_reader, extract_sample, node_heading
+from algt.data.extract import SampleRejected, array_reader, extract_sample, node_heading
 from algt.data.synthetic.world import EGO_MARGIN_PX, NODE_SPACING_PX, build_world
 
 
