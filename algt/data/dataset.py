@@ -11,7 +11,7 @@ One item is ``(image, target)``:
   ``graph`` (the GT DiGraph, ROI pixels) and ``sample_id``.
 
 The batch order depends only on ``(seed, step, rank)`` (:class:`StepBatchSampler`, and the stream
-adapter :class:`SyntheticStreamDataset`), so a resumed run sees the same batches as an uninterrupted
+stream :class:`SyntheticStream`), so a resumed run sees the same batches as an uninterrupted
 one. Augmentation is photometric only (colour jitter, blur, noise): the ego geometry and the driving
 direction stay valid. Flips are not offered: mirroring an aerial image swaps right- and left-hand
 traffic, which the real data never shows.
@@ -32,7 +32,7 @@ from algt.graph.curves import to_normalised
 from algt.graph.paths import graph_paths_points
 from algt.graph.representation import Representation
 
-__all__ = ["sample_to_item", "SampleDirDataset", "SyntheticStreamDataset", "StepBatchSampler",
+__all__ = ["sample_to_item", "SampleDirDataset", "SyntheticStream", "StepBatchSampler",
            "augment_image", "collate_fn", "city_of"]
 
 _MIX = 0x9E3779B97F4A7C15  # odd 64-bit constant: mixes (seed, position) into one seed
@@ -171,15 +171,18 @@ class StepBatchSampler(Sampler):
             step += 1
 
 
-class SyntheticStreamDataset(IterableDataset):
-    """The synthetic stream as collated training batches, deterministic in ``(seed, rank, step)``.
+class SyntheticStream(IterableDataset):
+    """Synthetic samples drawn in memory, endlessly (``data.stream: true``): collated training
+    batches, deterministic in ``(seed, rank, step)``, with no disk.
 
     Rank ``r`` of ``W`` reads the sample sequence of worlds ``r, r + W, r + 2W, ...``
     (:func:`algt.data.synthetic.world_samples`, ``SAMPLES_PER_WORLD`` samples each), so ranks never
     share a sample; the batch of step ``s`` is that sequence's samples ``s * B ... (s + 1) * B - 1``.
     A resumed run starts at its step (re-drawing at most one world's earlier samples). It yields
-    whole batches (``DataLoader(batch_size=None)``) from one reader: the order must not depend on
-    worker scheduling, so use it with ``num_workers=0``.
+    whole batches from one reader (:func:`algt.data.loaders.train_batches` iterates it in the
+    training process; in a ``DataLoader(batch_size=None)``, ``num_workers`` 0 or 1): a world's
+    samples are cut in sequence, and the batches must not depend on the number of workers, which
+    a resumed run may change (``data.num_workers``).
     """
 
     def __init__(self, seed: int, split: str = "train", representation: Representation = Representation(),

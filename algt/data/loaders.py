@@ -15,7 +15,7 @@ from typing import Iterator, Mapping
 import torch
 from torch.utils.data import DataLoader
 
-from algt.data.dataset import SampleDirDataset, StepBatchSampler, SyntheticStreamDataset, collate_fn, sample_to_item
+from algt.data.dataset import SampleDirDataset, StepBatchSampler, SyntheticStream, collate_fn, sample_to_item
 from algt.data.view import View
 from algt.graph.representation import Representation
 
@@ -55,9 +55,8 @@ def train_batches(cfg: Mapping, start_step: int, rank: int = 0, world: int = 1) 
     g = torch.Generator().manual_seed(int(cfg["seed"]))  # keeps DataLoader seeding off the global RNG
     workers = int(data["num_workers"])
     if data["stream"]:
-        stream = SyntheticStreamDataset(int(cfg["seed"]), data["stream_split"], rep, augment, rank=rank,
-                                        world_size=world, batch_size=int(data["batch_size"]),
-                                        start_step=start_step, view=view)
+        stream = SyntheticStream(int(cfg["seed"]), data["stream_split"], rep, augment, rank=rank, world_size=world,
+                                 batch_size=int(data["batch_size"]), start_step=start_step, view=view)
         return iter(stream)
     if not data["train_dir"]:
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")

@@ -101,3 +101,27 @@ def test_cache_reads_each_sample_once_and_keeps_it_unaugmented(tmp_path):
     assert "sdf_context" not in target
     with pytest.raises(FileNotFoundError):
         plain[0]
+
+
+def test_synthetic_stream_batches_depend_only_on_seed_rank_and_step():
+    import itertools
+
+    from algt.data.dataset import SyntheticStream
+    from algt.data.synthetic.generator import sample_id
+
+    def batches(start_step=0, count=3):
+        stream = SyntheticStream(5, "eval", Representation("polyline", 20), rank=1, world_size=2, batch_size=2,
+                                 start_step=start_step, view=(None, 32))
+        return list(itertools.islice(iter(stream), count))
+
+    first = batches()
+    ids = [[t["sample_id"] for t in targets] for _, targets in first]
+    # rank 1 of 2 reads worlds 1, 3, ...: its first samples are world 1's, in order
+    assert ids == [[sample_id(5, "eval", 1, k) for k in (2 * i, 2 * i + 1)] for i in range(3)]
+    images, targets = first[0]
+    assert images.shape == (2, 3, 32, 32) and targets[0]["points"].shape[1:] == (20, 2)
+    resumed = batches(start_step=2, count=1)[0]  # a resumed run gets the batch of its step
+    assert [t["sample_id"] for t in resumed[1]] == ids[2] and torch.equal(resumed[0], first[2][0])
+    loader = torch.utils.data.DataLoader(SyntheticStream(5, "eval", batch_size=2), batch_size=None, num_workers=2)
+    with pytest.raises(ValueError, match="num_workers"):
+        next(iter(loader))

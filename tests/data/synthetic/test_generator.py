@@ -8,7 +8,7 @@ import pytest
 from algt.cli import main
 from algt.data.sample import FILE_KINDS, list_samples, read_sample
 from algt.graph import ROI_OFFSET
-from algt.data.synthetic import STYLES, SyntheticStream, generate_samples, write_split
+from algt.data.synthetic import STYLES, generate_samples, write_split
 from algt.graph.io import load_benchmark_pickle, load_graph_pickle
 
 SEED, COUNT = 5, 3
@@ -101,35 +101,3 @@ def test_skips_complete_samples(eval_dir):
 def test_bad_split_is_a_clear_error():
     with pytest.raises(ValueError, match="split"):
         next(generate_samples(1, 0, "validation"))
-
-
-def test_stream_position_counts_ranks_and_workers(monkeypatch):
-    import torch
-
-    from algt.data.synthetic import stream
-
-    class Info:
-        def __init__(self, i, n):
-            self.id, self.num_workers = i, n
-
-    assert stream._stream_position() == (0, 1)
-    monkeypatch.setattr(torch.utils.data, "get_worker_info", lambda: Info(1, 3))
-    assert stream._stream_position() == (1, 3)
-    monkeypatch.setattr(stream.dist, "is_initialized", lambda: True)
-    monkeypatch.setattr(stream.dist, "get_rank", lambda: 1)
-    monkeypatch.setattr(stream.dist, "get_world_size", lambda: 2)
-    assert stream._stream_position() == (4, 6)  # rank 1 x 3 workers + worker 1
-
-
-def test_stream_through_a_dataloader_with_two_workers():
-    import torch
-
-    loader = torch.utils.data.DataLoader(SyntheticStream(SEED + 2, split="eval"), batch_size=None,
-                                         num_workers=2, collate_fn=lambda s: s)
-    it = iter(loader)
-    a, b = next(it), next(it)  # round-robin: one sample from each worker
-    del it
-    assert {a.sample_id.split("_")[2][-5:], b.sample_id.split("_")[2][-5:]} == {"00000", "00001"}
-    assert not np.array_equal(a.rgb_context, b.rgb_context)
-    for s in (a, b):
-        assert s.graph.number_of_nodes() >= 10 and s.rgb_context.shape == (512, 512, 3)
