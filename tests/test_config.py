@@ -8,13 +8,30 @@ from algt.config import DEFAULTS, apply_overrides, load_config, save_config, tot
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
-def test_defaults_hold_every_section_and_the_model_keys():
-    from algt.models import MODEL_DEFAULTS
+def test_the_default_config_builds_the_methods_model_and_overrides_reach_it():
+    """The resolved default config, as ``algt train`` builds it, is the method's transformer
+    (4 + 4 layers, c = 128, 10 queries, 8 heads, FFN 1024, dropout 0.1, polyline-20) on PSPNet +
+    ResNet-50 (built here on a ResNet-18, which is 8 s faster to build); a ``model.*`` override
+    changes the built model."""
+    import torch
+
+    from algt.models import build_criterion, build_model, build_postprocess
 
     assert {"seed", "model", "loss", "postprocess", "data", "train", "stages"} <= set(DEFAULTS)
-    for key in MODEL_DEFAULTS:
-        if key not in ("loss", "postprocess"):
-            assert key in DEFAULTS["model"]
+    torch.set_num_threads(1)
+    cfg = load_config(None)
+    assert cfg["model"]["backbone"] == "pspnet+resnet50"
+    model = build_model({**cfg["model"], "backbone": "resnet18"})
+    layer = model.transformer.decoder[0]
+    assert (len(model.transformer.encoder), len(model.transformer.decoder)) == (4, 4)
+    assert tuple(model.query_embed.weight.shape) == (10, 128)
+    assert (layer.self_attn.num_heads, layer.linear1.out_features, layer.dropout.p) == (8, 1024, 0.1)
+    assert model.eval()(torch.rand(1, 3, 64, 64))["pred_points"].shape == (1, 10, 20, 2)
+    post = build_postprocess({**cfg["postprocess"], "representation": cfg["model"]["representation"]})
+    assert (post.p_min, post.d_max, post.aggregation) == (0.5, 8.0, "nearest")
+    assert build_criterion(dict(cfg["loss"])).alpha == 5.0
+    small = load_config(None, ["model.num_queries=7", "model.hidden_dim=24", "model.backbone=resnet18"])
+    assert tuple(build_model(dict(small["model"])).query_embed.weight.shape) == (7, 24)
 
 
 def test_yaml_and_overrides_update_defaults(tmp_path):

@@ -183,12 +183,13 @@ def test_ddp_two_cpu_processes_end_identical(sample_dir, tmp_path):
     out.mkdir()
     mp.start_processes(_ddp_worker, args=(2, _free_port(), cfg, str(out)), nprocs=2, start_method="spawn")
     a, b = (torch.load(out / f"rank{r}.pt", weights_only=True) for r in (0, 1))
-    init = __import__("algt.models", fromlist=["build_model"]).build_model(dict(cfg["model"])).state_dict()
-    changed = False
+    torch.manual_seed(cfg["seed"])  # the run's initial weights (every rank builds its model after this seed)
+    initial = __import__("algt.models", fromlist=["build_model"]).build_model(dict(cfg["model"]))
     for name in a:
         assert torch.equal(a[name], b[name]), name
-        changed |= not torch.equal(a[name], init[name])
-    assert changed
+    # the optimiser moved the weights (parameters only: BatchNorm statistics move without it)
+    changed = [name for name, p in initial.named_parameters() if not torch.equal(a[name], p.detach())]
+    assert len(changed) > len(list(initial.parameters())) // 2, changed
     assert load_checkpoint(out / "checkpoint-last.pt")["step"] == 2
 
 

@@ -10,11 +10,12 @@ from helpers_engine import make_sample, write_samples
 
 
 def test_item_shapes_and_targets(tmp_path):
-    write_samples(tmp_path, 2)
+    ids = write_samples(tmp_path, 2)
     ds = SampleDirDataset(tmp_path, "polyline", 20)
     image, target = ds[0]
     assert image.shape == (3, 512, 512) and image.dtype == torch.float32
-    assert 0.0 <= image.min() and image.max() <= 1.0
+    rgb = make_sample(ids[0], 0).rgb_context  # the picture written, RGB uint8 (H, W, 3)
+    torch.testing.assert_close(image, torch.from_numpy(rgb).permute(2, 0, 1).double().div(255).float())
     paths = graph_paths_points(target["graph"])
     assert target["points"].shape == (len(paths), 20, 2)
     # endpoints of each encoded path are the GT path's endpoints, in normalised ROI coordinates
@@ -41,6 +42,11 @@ def test_augmentation_is_photometric_and_seeded():
     assert torch.equal(a, b) and not torch.equal(a, plain)
     assert torch.equal(t0["points"], t1["points"])  # the geometry is untouched
     assert 0.0 <= a.min() and a.max() <= 1.0
+    # brightness alone scales every pixel by one factor in [1 - 0.3, 1 + 0.3], clipped at 1
+    only = {**cfg, "contrast": 0.0, "saturation": 0.0, "hue": 0.0, "blur_prob": 0.0, "noise_std": 0.0}
+    f = np.random.default_rng(5).uniform(0.7, 1.3)
+    bright = augment_image(plain.clone(), only, np.random.default_rng(5))
+    torch.testing.assert_close(bright, (plain * f).clamp(0.0, 1.0))
     assert augment_image(plain.clone(), cfg, np.random.default_rng(4)).shape == plain.shape
 
 

@@ -20,7 +20,19 @@ def test_forward_shapes_and_ranges(representation, points, n_cp):
     out = model(torch.rand(2, 3, 128, 128))
     assert out["pred_logits"].shape == (2, 4)
     assert out["pred_points"].shape == (2, 4, n_cp, 2)
-    assert out["pred_points"].min() >= 0 and out["pred_points"].max() <= 1
+    # values: with the point head's last layer reduced to its bias, every image gets the points whose
+    # logits the bias holds, laid out (query, control point, xy); likewise the existence logits
+    known = torch.rand(n_cp, 2, generator=torch.Generator().manual_seed(1)) * 0.8 + 0.1
+    last_points = [m for m in model.points_head.modules() if isinstance(m, torch.nn.Linear)][-1]
+    last_exist = [m for m in model.exist_head.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last_points.weight.zero_()
+        last_points.bias.copy_(torch.logit(known).flatten())
+        last_exist.weight.zero_()
+        last_exist.bias.fill_(1.5)
+    out = model(torch.rand(2, 3, 128, 128))
+    torch.testing.assert_close(out["pred_points"], known.expand(2, 4, n_cp, 2))
+    torch.testing.assert_close(out["pred_logits"], torch.full((2, 4), 1.5))
     assert out["context_mask"].shape == out["ego_mask"].shape == (2, 1, 64, 64)
     masks = model.forward_masks(torch.rand(2, 3, 128, 128))
     assert set(masks) == {"context_mask", "ego_mask"}
@@ -137,9 +149,10 @@ def test_aux_loss_decodes_every_decoder_layer():
     criterion = build_criterion({"alpha": 2.0, "beta": 1.0, "mask_weight": 0.0})
     losses = criterion(out, targets)
     assert {"loss_points_0", "loss_exist_0", "loss_points_1", "loss_exist_1"} <= set(losses)
-    expected = sum(w * losses[f"{k}{s}"] for k, w in (("loss_points", 2.0), ("loss_exist", 1.0))
-                   for s in ("", "_0", "_1"))
-    torch.testing.assert_close(losses["loss"], expected)
+    # each decoder layer scored on its own, as if it were the last, with the same weights
+    per_layer = [criterion({"pred_logits": o["pred_logits"], "pred_points": o["pred_points"]}, targets)["loss"]
+                 for o in [out] + out["aux_outputs"]]
+    torch.testing.assert_close(losses["loss"], sum(per_layer))
     losses["loss"].backward()
     assert model.query_embed.weight.grad is not None
     assert "aux_outputs" not in model.eval()(torch.rand(1, 3, 64, 64))  # inference decodes the last layer only

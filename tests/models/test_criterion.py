@@ -1,4 +1,6 @@
 import math
+
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -47,16 +49,30 @@ def test_loss_decreases_on_a_fixed_batch():
 
 
 def test_total_is_the_weighted_sum_and_zero_weights_skip_terms():
-    targets = fixed_batch()
-    outputs = {"pred_logits": torch.randn(2, 5), "pred_points": torch.rand(2, 5, 6, 2),
-               "context_mask": torch.randn(2, 1, 32, 32), "ego_mask": torch.randn(2, 1, 32, 32)}
+    """Every term and the total by hand: image 0 has one GT path, query 1 is the close one (the
+    matching is unambiguous); image 1 has none; the masks are at the targets' size."""
+    g = torch.Generator().manual_seed(2)
+    gt = torch.tensor([[[0.2, 0.9], [0.3, 0.5], [0.4, 0.1]]])
+    points = torch.rand(2, 2, 3, 2, generator=g)
+    points[0, 1] = gt[0] + 0.05
+    targets = [{"points": gt, "sdf_context": torch.rand(8, 8, generator=g), "sdf_ego_context": torch.rand(8, 8, generator=g)},
+               {"points": gt[:0], "sdf_context": torch.rand(8, 8, generator=g), "sdf_ego_context": torch.rand(8, 8, generator=g)}]
+    outputs = {"pred_logits": torch.tensor([[0.3, -0.2], [1.0, -1.5]]), "pred_points": points,
+               "context_mask": torch.randn(2, 1, 8, 8, generator=g), "ego_mask": torch.randn(2, 1, 8, 8, generator=g)}
     losses = SetCriterion(HungarianMatcher(2.0, 1.0), alpha=2.0, beta=3.0, mask_weight=0.5)(outputs, targets)
-    expected = 2.0 * losses["loss_points"] + 3.0 * losses["loss_exist"] + 0.5 * (
-        losses["loss_context_mask"] + losses["loss_ego_mask"])
-    assert torch.isclose(losses["loss"], expected)
-    sdf = torch.stack([t["sdf_context"] for t in targets])[:, None]
-    assert torch.isclose(losses["loss_context_mask"],
-                         F.binary_cross_entropy_with_logits(outputs["context_mask"], sdf))
+    points_by_hand = 0.05 ** 2  # every coordinate of the matched query 0.05 off
+    exist_by_hand = float(np.mean([math.log1p(math.exp(0.3)), math.log1p(math.exp(0.2)),
+                                   math.log1p(math.exp(1.0)), math.log1p(math.exp(-1.5))]))  # -log(1 - p), -log p
+    masks_by_hand = []
+    for key, target in (("context_mask", "sdf_context"), ("ego_mask", "sdf_ego_context")):
+        x, y = outputs[key].double(), torch.stack([t[target] for t in targets])[:, None].double()
+        masks_by_hand.append(float((torch.log1p(torch.exp(-x.abs())) + x.clamp(min=0) - x * y).mean()))
+    assert losses["loss_points"].item() == pytest.approx(points_by_hand, rel=1e-4)
+    assert losses["loss_exist"].item() == pytest.approx(exist_by_hand, rel=1e-5)
+    assert losses["loss_context_mask"].item() == pytest.approx(masks_by_hand[0], rel=1e-5)
+    assert losses["loss_ego_mask"].item() == pytest.approx(masks_by_hand[1], rel=1e-5)
+    total = 2.0 * points_by_hand + 3.0 * exist_by_hand + 0.5 * sum(masks_by_hand)
+    assert losses["loss"].item() == pytest.approx(total, rel=1e-5)
 
     masks_only = build_criterion({"alpha": 0, "beta": 0})(outputs, targets)
     assert set(masks_only) == {"loss", "loss_context_mask", "loss_ego_mask"}
@@ -99,9 +115,8 @@ def test_existence_diagnostics_prior_and_layer_agreement():
         out = criterion({**last, "aux_outputs": [aux]}, gt)
         assert out["exist_prior"].item() == pytest.approx(-(p * math.log(p) + (1 - p) * math.log(1 - p)))
         assert out["match_agree"].item() == agree
-        # diagnostics are not part of the loss
-        assert out["loss"].item() == pytest.approx(sum(out[k].item() for k in
-                                                       ("loss_points", "loss_exist", "loss_points_0", "loss_exist_0")))
+        # an aux layer holding the same set of queries doubles the loss; the diagnostics add nothing
+        assert out["loss"].item() == pytest.approx(2 * criterion(last, gt)["loss"].item(), rel=1e-6)
 
 
 def test_noobject_weight_is_a_weighted_mean_of_the_existence_bce():

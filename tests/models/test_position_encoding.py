@@ -10,7 +10,17 @@ def test_shape_dtype_and_formula():
     dim, h, w = 16, 5, 7
     pos = PositionEncodingSine(dim)(torch.zeros(2, 3, h, w))
     assert pos.shape == (1, dim, h, w) and pos.dtype == torch.float32
-    assert pos.abs().max() <= 1.0
+    # every channel of every cell by the formula: y half (rows), then x half (columns);
+    # channel 2k / 2k+1 of a half = sin / cos of coordinate / 10000^(2k/half), coordinate (i+1)/h * 2 pi
+    half = dim // 2
+    for i in range(h):
+        for j in range(w):
+            for c in range(dim):
+                coord = (i + 1) / h if c < half else (j + 1) / w
+                k = (c % half) // 2
+                angle = coord * 2 * math.pi / 10000 ** (2 * k / half)
+                value = math.sin(angle) if c % 2 == 0 else math.cos(angle)
+                assert pos[0, c, i, j].item() == pytest.approx(value, abs=1e-5), (c, i, j)
     i, j = 3, 4
     y, x = (i + 1) / h * 2 * math.pi, (j + 1) / w * 2 * math.pi
     half = dim // 2
