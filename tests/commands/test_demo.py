@@ -25,5 +25,17 @@ def test_quick_demo_pipeline_writes_the_whole_report(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "oracle polyline-20" in report and "GEO Precision" in report
     assert "demo done" in capsys.readouterr().out
-    # a second run reuses the generated data and the same config
+    # a second run reuses the generated data (the sample files are not rewritten) and, on the same
+    # data and seed, trains and scores the same
+    def files(split):
+        return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "data" / split).iterdir()
+                if p.name != "annotations.pickle"}
+
+    before = {split: files(split) for split in ("train", "eval")}
+    assert len(before["train"]) >= 12 and len(before["eval"]) >= 6
     assert main(args + TINY) == 0
+    assert {split: files(split) for split in ("train", "eval")} == before
+    assert json.loads((out / "metrics.json").read_text()) == metrics
+    steps = [json.loads(line)["step"] for line in (out / "train" / "metrics.jsonl").read_text().splitlines()
+             if json.loads(line)["kind"] == "train"]
+    assert steps == sorted(set(steps))  # a fresh training log, not the first run's appended to
