@@ -191,8 +191,11 @@ def check_value(key: str, value: Any, default: Any, where: str) -> Any:
     if not ok:
         also = " or null" if default is None else ""
         raise ValueError(f"{where}: {key} must be {what}{also}, got {value!r} ({type(value).__name__})")
-    if key in _CHOICES and value not in _CHOICES[key]:
-        raise ValueError(f"{where}: {key} must be one of {', '.join(_CHOICES[key])}, got {value!r}")
+    choices = _CHOICES.get(key)
+    if key == "train.best_metric":  # the validation metrics (imported here: algt.metrics is slow to import)
+        from algt.metrics.core import METRIC_NAMES as choices
+    if choices is not None and value not in choices:
+        raise ValueError(f"{where}: {key} must be one of {', '.join(choices)}, got {value!r}")
     if key in _RANGES:
         low, high, low_inclusive = _RANGES[key]
         if value != value or (value < low if low_inclusive else value <= low) or (high is not None and value > high):

@@ -10,6 +10,10 @@ def load_predictor(checkpoint: str, device, p_min: float | None = None, d_max: f
     from algt import models
     from algt.checkpoint import config_section, load_checkpoint, load_weights
 
+    if p_min is not None and not 0.0 <= p_min <= 1.0:  # checked before the checkpoint is read
+        raise ValueError(f"--p-min must be in [0, 1] (a score), got {p_min}")
+    if d_max is not None and not d_max > 0.0:
+        raise ValueError(f"--d-max must be > 0 (pixels), got {d_max}")
     ckpt = load_checkpoint(checkpoint, map_location=device)
     cfg = ckpt["config"]
     model_cfg = {**config_section(ckpt, checkpoint, "model"), "pretrained": False,

@@ -74,6 +74,10 @@ CASES = {
     "oracle-bad-representation": ("oracle {gt.pickle} --representation spline --out {t}/o.pickle",
                                   "argument --representation: invalid choice: 'spline'", ["o.pickle"], None),
     # --- evaluate
+    "evaluate-missing-pred": ("evaluate {t}/nope.pickle {gt.pickle} --json {t}/s.json",
+                              "{t}/nope.pickle: cannot read file (No such file or directory)", ["s.json"], None),
+    "evaluate-junk-pred": ("evaluate {junk.pickle} {gt.pickle} --json {t}/s.json", "junk.pickle: not a readable pickle",
+                           ["s.json"], None),
     "evaluate-malicious": ("evaluate {evil.pickle} {gt.pickle} --json {t}/s.json", "evil.pickle: refused to unpickle",
                            ["s.json"], None),
     "evaluate-missing-gt": ("evaluate {pred.pickle} {t}/gt.pickle --json {t}/s.json",
@@ -132,6 +136,13 @@ CASES = {
     "train-resume-damaged": ("train --out {t}/run --resume {damaged.pt} data.train_dir={samples}",
                              "damaged.pt: damaged checkpoint", ["run"], None),
     "train-out-is-file": ("train --out {afile}/run data.train_dir={samples}", "afile: is not a directory", [], None),
+    "train-unknown-best-metric": ("train --out {t}/run data.train_dir={samples} data.val_dir={samples} "
+                                  "train.best_metric=apl stages.0.steps=1 data.batch_size=1 train.threads=1 "
+                                  "model.backbone=resnet18 model.input_size=64 model.hidden_dim=8 model.nheads=2 "
+                                  "model.dim_feedforward=8 model.enc_layers=0 model.dec_layers=1",
+                                  "train.best_metric must be one of topo_precision", ["run"], None),
+    "train-no-data": ("train --out {t}/run", "set data.train_dir (a sample directory) or data.stream=true", ["run"],
+                      None),
     "train-flag-without-resume": ("train --out {t}/run --allow-config-change", "only applies with --resume",
                                   ["run"], None),
     # --- predict
@@ -149,6 +160,10 @@ CASES = {
                           "{t}/g.json: No space left on device", ["g.json"], "enospc"),
     "predict-denied": ("predict {ckpt.pt} --image {crop.png} --out {t}/g.json",
                        "{t}/g.json: cannot create file (Permission denied)", ["g.json"], "eacces"),
+    "predict-p-min-above-1": ("predict {ckpt.pt} {samples} --out {t}/sub.pickle --p-min 1.5",
+                              "--p-min must be in [0, 1] (a score), got 1.5", ["sub.pickle"], None),
+    "predict-d-max-0": ("predict {ckpt.pt} --image {crop.png} --out {t}/g.json --d-max 0",
+                        "--d-max must be > 0 (pixels), got 0.0", ["g.json"], None),
     "predict-batch-0": ("predict {ckpt.pt} {samples} --out {t}/sub.pickle --batch-size 0",
                         "--batch-size must be >= 1, got 0", ["sub.pickle"], None),
     "predict-no-out": ("predict {ckpt.pt} {samples}", "--out submission.pickle is required", [], None),
