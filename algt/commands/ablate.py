@@ -37,6 +37,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--backbones", action="store_true", help="also vary the backbone (polyline-20)")
     parser.add_argument("--config", default=None, help="training config (default: the demo's)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
+    parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")
+    parser.add_argument("--eval-samples", type=int, default=None, help="override the plan's eval split size")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every variant")
 
 
@@ -52,13 +54,15 @@ def run(args) -> int:
 
     console = Console()
     plan = PLANS["quick" if args.quick else "full"]
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    for flag, value in (("--workers", args.workers), ("--train-samples", args.train_samples),
+                        ("--eval-samples", args.eval_samples)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
     config = args.config or str(configs_dir() / plan["config"])
     load_config(config, list(args.overrides))  # a bad config fails before anything is written
     out_dir = make_directory(args.out)
-    train_dir, eval_dir = generate_data(out_dir / "data", plan["train_samples"], plan["eval_samples"],
-                                        args.workers, console)
+    train_dir, eval_dir = generate_data(out_dir / "data", args.train_samples or plan["train_samples"],
+                                        args.eval_samples or plan["eval_samples"], args.workers, console)
     variants = dict(REPRESENTATION_VARIANTS)
     if args.backbones:
         variants.update({f"polyline-20, {k}": REPRESENTATION_VARIANTS["polyline-20"] + v

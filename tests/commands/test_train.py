@@ -37,7 +37,7 @@ def _parameters(path):
 
 def test_checkpoint_best_is_the_validation_with_the_best_metric(samples, tmp_path):
     """Validation after every step; ``checkpoint-best.pt`` holds the step whose logged
-    ``train.best_metric`` is best under ``train.best_mode`` (the first of equals), with its metrics."""
+    ``train.best_metric`` is best under ``train.best_mode``, with its metrics."""
     run = tmp_path / "run"
     assert _train(run, f"data.train_dir={samples}", f"data.val_dir={samples}", "data.batch_size=3",
                   "train.val_every=1", "postprocess.p_min=0.0", "stages.0.steps=5",
