@@ -200,6 +200,8 @@ CASES = {
                             ["demo"], None),
     "demo-out-is-file": ("demo --out {afile}/demo --quick", "afile: is not a directory", [], None),
     "ablate-workers-0": ("ablate --out {t}/abl --workers 0", "--workers must be >= 1, got 0", ["abl"], None),
+    "ablate-train-samples-0": ("ablate --out {t}/abl --train-samples 0", "--train-samples must be >= 1, got 0",
+                               ["abl"], None),
     "ablate-bad-override": ("ablate --out {t}/abl --quick postprocess.p_min=2",
                             "postprocess.p_min must be in [0, 1], got 2", ["abl"], None),
     # --- the command line itself
