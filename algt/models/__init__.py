@@ -47,7 +47,9 @@ otherwise outweigh the existence term and the matching would ignore which query 
 ``match_anchor`` (0: off) adds the L1 distance from a GT path's end point to each query's anchor to
 the matching cost (models with ``anchors`` only): the assignment then follows the anchors.
 ``noobject_weight`` (1.0: the method) weighs the unmatched queries in the existence BCE (DETR's
-``eos_coef``).
+``eos_coef``). ``points_loss`` mse (the method) | l1 (DETR's box loss): the matched control points'
+error; the MSE of [0, 1] points shrinks quadratically near the target, so a few-pixel error has
+almost no gradient left (the L1 keeps a constant pull).
 
 ``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
 (``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier),
@@ -104,7 +106,7 @@ MODEL_DEFAULTS = {
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
-                 "match_anchor": 0.0, "noobject_weight": 1.0}
+                 "match_anchor": 0.0, "noobject_weight": 1.0, "points_loss": "mse"}
 
 POSTPROCESS_DEFAULTS = {"representation": "polyline", "p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX,
                         "curve_samples": 20, "aggregation": "nearest"}

@@ -2,8 +2,9 @@
 
 Terms (each a scalar tensor; a term whose weight is 0 is not computed and not returned):
 
-- ``loss_points``: MSE between matched predicted and GT control points (normalised ROI
-  coordinates), mean over the matched points' coordinates; 0 when the batch has no GT path.
+- ``loss_points``: MSE (``points_loss="mse"``, the method) or L1 (``"l1"``) between matched predicted
+  and GT control points (normalised ROI coordinates), mean over the matched points' coordinates;
+  0 when the batch has no GT path.
 - ``loss_exist``: BCE-with-logits on existence over all B*Q queries, target 1 for matched ones;
   unmatched queries weigh ``noobject_weight`` (DETR's ``eos_coef``; 1 = the method's plain mean),
   normalised by the sum of the weights.
@@ -33,8 +34,11 @@ _MASKS = (("context_mask", "sdf_context"), ("ego_mask", "sdf_ego_context"))
 
 class SetCriterion(nn.Module):
     def __init__(self, matcher: HungarianMatcher, alpha: float = 1.0, beta: float = 1.0, mask_weight: float = 1.0,
-                 noobject_weight: float = 1.0):
+                 noobject_weight: float = 1.0, points_loss: str = "mse"):
         super().__init__()
+        if points_loss not in ("mse", "l1"):
+            raise ValueError(f"points_loss must be mse or l1, got {points_loss!r}")
+        self.points_loss = F.mse_loss if points_loss == "mse" else F.l1_loss
         self.noobject_weight = noobject_weight
         self.matcher = matcher
         self.alpha = alpha
@@ -100,7 +104,7 @@ class SetCriterion(nn.Module):
             if len(query_idx):
                 matched = points[batch_idx, query_idx].float()  # float32 also under bf16 autocast
                 gt = torch.cat([t["points"][g] for t, (_, g) in zip(targets, indices)]).to(matched)
-                losses["loss_points"] = F.mse_loss(matched, gt)
+                losses["loss_points"] = self.points_loss(matched, gt)
             else:
                 losses["loss_points"] = points.sum() * 0.0  # keeps the graph connected for DDP
         if self.beta:
@@ -129,4 +133,5 @@ def build(cfg: dict) -> SetCriterion:
     from algt.models import matcher
 
     return SetCriterion(matcher.build(cfg), alpha=cfg["alpha"], beta=cfg["beta"], mask_weight=cfg["mask_weight"],
-                        noobject_weight=float(cfg.get("noobject_weight", 1.0)))
+                        noobject_weight=float(cfg.get("noobject_weight", 1.0)),
+                        points_loss=cfg.get("points_loss", "mse"))
