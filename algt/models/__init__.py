@@ -36,6 +36,9 @@ aux_loss            False            DETR's auxiliary losses: the heads also dec
 anchors             none             end-point anchors per query (``algt.models.anchors``):
                                      none (the method) | border (a reference path from the ego
                                      to a point on the ROI border, refined by the point head)
+exist_features      query            what the existence head reads: query (the method: the
+                                     decoder output) | path (plus the projected backbone features
+                                     sampled along the query's predicted path, mean over its points)
 =================== ================ ===========================================================
 
 ``loss:`` section (``LOSS_DEFAULTS``): ``alpha`` 5.0 (control-point L1 in the matching cost,
@@ -103,6 +106,7 @@ MODEL_DEFAULTS = {
     "dropout": 0.1,
     "aux_loss": False,
     "anchors": "none",
+    "exist_features": "query",
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
@@ -143,7 +147,8 @@ def build_model(cfg: dict | None = None):
     return ALGT(backbone.build(cfg), transformer.build(cfg), position_encoding.build(cfg),
                 num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
                 input_size=cfg["input_size"], feature_size=cfg["feature_size"], input_crop=cfg["input_crop"],
-                aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]))
+                aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]),
+                exist_features=cfg["exist_features"])
 
 
 def build_criterion(cfg: dict | None = None):

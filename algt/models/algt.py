@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 from torchvision.ops import MLP
 
+from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 from algt.graph.aggregate import AGGREGATION_RULES, DEFAULT_D_MAX, DEFAULT_P_MIN, aggregate_paths
 from algt.graph.curves import REPRESENTATIONS, decode_path, to_pixels
 from algt.models.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
@@ -67,7 +68,7 @@ class ALGT(nn.Module):
     def __init__(self, backbone: Backbone, transformer: Transformer, position_encoding: PositionEncodingSine,
                  num_queries: int = 10, num_control_points: int = 20, input_size: int | None = None,
                  feature_size: int | None = None, input_crop: int | None = None, aux_loss: bool = False,
-                 anchors: torch.Tensor | None = None):
+                 anchors: torch.Tensor | None = None, exist_features: str = "query"):
         super().__init__()
         dim = transformer.decoder_norm.normalized_shape[0]
         self.backbone = backbone
@@ -80,7 +81,10 @@ class ALGT(nn.Module):
         self.num_control_points = num_control_points
         self.input_proj = nn.Conv2d(backbone.num_channels, dim, kernel_size=1)
         self.query_embed = nn.Embedding(num_queries, dim)
-        self.exist_head = MLP(dim, [dim, 1])
+        if exist_features not in ("query", "path"):
+            raise ValueError(f"exist_features must be query or path, got {exist_features!r}")
+        self.exist_from_path = exist_features == "path"
+        self.exist_head = MLP(2 * dim if self.exist_from_path else dim, [dim, 1])
         self.points_head = MLP(dim, [dim, dim, num_control_points * 2])
         self.has_anchors = anchors is not None
         if self.has_anchors:  # algt.models.anchors: a reference path per query, refined by the point head
@@ -126,11 +130,13 @@ class ALGT(nn.Module):
         aux = self.aux_loss and self.training  # inference decodes the last layer only
         hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries,
                               all_layers=aux)
-        logits = self.exist_head(hs).squeeze(-1)
         points = self.points_head(hs).view(*hs.shape[:-1], self.num_control_points, 2)
         if self.has_anchors:
             points = points + self.reference_logits.to(points)
         points = points.sigmoid()
+        if self.exist_from_path:
+            hs = torch.cat([hs, self._path_features(src, points.detach())], dim=-1)
+        logits = self.exist_head(hs).squeeze(-1)
         out["pred_logits"], out["pred_points"] = logits[-1], points[-1]
         extra = {"anchor_points": self.anchors} if self.has_anchors else {}
         out.update(extra)
@@ -138,6 +144,19 @@ class ALGT(nn.Module):
             out["aux_outputs"] = [{"pred_logits": a, "pred_points": b, **extra}
                                   for a, b in zip(logits[:-1], points[:-1])]
         return out
+
+    def _path_features(self, src: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Mean of ``src`` (B, c, h, w) sampled (bilinear) at ``points`` (L, B, Q, n, 2), normalised ROI
+        coordinates -> (L, B, Q, c). The feature map covers the model's view: the central
+        ``input_crop`` px of the 512 px context, whose centre is the ROI's."""
+        crop = min(self.input_crop or CONTEXT_SIZE, CONTEXT_SIZE)
+        # ROI fraction -> context px -> fraction of the view -> grid_sample's [-1, 1]
+        grid = ((points * ROI_SIZE + ROI_OFFSET - (CONTEXT_SIZE - crop) / 2) / crop) * 2 - 1
+        layers, batch, queries, n, _ = grid.shape
+        grid = grid.permute(1, 0, 2, 3, 4).reshape(batch, layers * queries * n, 1, 2).to(src.dtype)
+        sampled = F.grid_sample(src, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        sampled = sampled.view(batch, -1, layers, queries, n).mean(-1)  # (B, c, L, Q)
+        return sampled.permute(2, 0, 3, 1)
 
     def forward_masks(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         """Only the ego-lane regressor: ``context_mask`` and ``ego_mask`` logits (B, 1, s, s)."""
