@@ -173,3 +173,27 @@ def test_anchor_queries_start_on_their_reference_paths_and_learn_offsets():
     assert not torch.allclose(model(torch.rand(2, 3, 64, 64))["pred_points"], out["pred_points"], atol=1e-4)
     with pytest.raises(ValueError, match="model.anchors"):
         build_model({**cfg, "anchors": "grid"})
+
+
+def test_path_existence_features_read_the_features_under_the_predicted_path():
+    torch.manual_seed(0)
+    cfg = {**TINY, "backbone": "resnet18", "feature_size": None, "num_queries": 6, "points": 5,
+           "anchors": "border", "exist_features": "path", "input_crop": 256}
+    model = build_model(cfg).eval()
+    # ROI fractions 0, 0.5, 1 land on the first, middle and last column of a view covering the ROI
+    src = torch.linspace(0, 1, 8).view(1, 1, 1, 8).expand(1, 1, 8, 8).contiguous()
+    points = torch.tensor([[0.0, 0.5], [0.5, 0.5], [1.0, 0.5]]).view(1, 1, 3, 1, 2)
+    assert torch.allclose(model._path_features(src, points).flatten(), torch.tensor([0.0, 0.5, 1.0]), atol=1e-6)
+    # a whole 512 context view: the ROI is its central half
+    model.input_crop = None
+    assert torch.allclose(model._path_features(src, points).flatten(), torch.tensor([0.25, 0.5, 0.75]), atol=0.07)
+    model.input_crop = 256
+    # at initialisation every query lies on its straight reference path: queries with different
+    # anchors read different features
+    images = torch.rand(1, 3, 64, 64)
+    src = model.input_proj(model.backbone(model._prepare(images))["features"])
+    path = model._path_features(src, model(images)["pred_points"][None])  # (1, 1, Q, c)
+    assert path.shape == (1, 1, 6, cfg["hidden_dim"])
+    assert not torch.allclose(path[0, 0, 0], path[0, 0, -1])  # different paths, different features
+    with pytest.raises(ValueError, match="exist_features"):
+        build_model({**cfg, "exist_features": "image"})

@@ -126,3 +126,13 @@ def test_loss_points_is_the_mse_of_the_matched_points_by_hand():
     by_hand = ((0.25 - 0.2) ** 2 + (0.8 - 0.9) ** 2 + 0.0 ** 2 + (0.4 - 0.5) ** 2) / 4
     assert losses["loss_points"].item() == pytest.approx(by_hand, rel=1e-6)
     assert losses["loss_exist"].item() == pytest.approx(math.log(2), rel=1e-6)  # logits 0 for target 1 and 0
+
+
+def test_loss_points_l1_is_the_mean_absolute_error_by_hand():
+    gt = torch.tensor([[[0.2, 0.9], [0.3, 0.5]]])
+    points = torch.tensor([[[[0.9, 0.9], [0.9, 0.1]], [[0.25, 0.8], [0.3, 0.4]]]])
+    out = {"pred_logits": torch.zeros(1, 2), "pred_points": points}
+    losses = build_criterion({"alpha": 1.0, "mask_weight": 0, "points_loss": "l1"})(out, [{"points": gt}])
+    assert losses["loss_points"].item() == pytest.approx((0.05 + 0.1 + 0.0 + 0.1) / 4, rel=1e-6)
+    with pytest.raises(ValueError, match="points_loss"):
+        build_criterion({"points_loss": "huber"})
