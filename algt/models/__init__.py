@@ -37,6 +37,9 @@ aux_loss            False            DETR's auxiliary losses: the heads also dec
 anchors             none             end-point anchors per query (``algt.models.anchors``):
                                      none (the method) | border (a reference path from the ego
                                      to a point on the ROI border, refined by the point head)
+exist_features      query            what the existence head reads: query (the method: the
+                                     decoder output) | path (plus the projected backbone features
+                                     sampled along the query's predicted path, mean over its points)
 =================== ================ ===========================================================
 
 ``loss:`` section (``LOSS_DEFAULTS``): ``alpha`` 5.0 (control-point L1 in the matching cost,
@@ -48,7 +51,9 @@ otherwise outweigh the existence term and the matching would ignore which query 
 ``match_anchor`` (0: off) adds the L1 distance from a GT path's end point to each query's anchor to
 the matching cost (models with ``anchors`` only): the assignment then follows the anchors.
 ``noobject_weight`` (1.0: the method) weighs the unmatched queries in the existence BCE (DETR's
-``eos_coef``).
+``eos_coef``). ``points_loss`` mse (the method) | l1 (DETR's box loss): the matched control points'
+error; the MSE of [0, 1] points shrinks quadratically near the target, so a few-pixel error has
+almost no gradient left (the L1 keeps a constant pull).
 
 ``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
 (``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier),
@@ -100,10 +105,11 @@ MODEL_DEFAULTS = {
     "dropout": 0.1,
     "aux_loss": False,
     "anchors": "none",
+    "exist_features": "query",
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
-                 "match_anchor": 0.0, "noobject_weight": 1.0}
+                 "match_anchor": 0.0, "noobject_weight": 1.0, "points_loss": "mse"}
 
 POSTPROCESS_DEFAULTS = {"p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX, "curve_samples": 20, "aggregation": "nearest"}
 
@@ -137,7 +143,8 @@ def build_model(cfg: dict | None = None):
     return ALGT(backbone.build(cfg), transformer.build(cfg), position_encoding.build(cfg),
                 num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
                 input_size=cfg["input_size"], feature_size=cfg["feature_size"], input_crop=cfg["input_crop"],
-                aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]))
+                aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]),
+                exist_features=cfg["exist_features"])
 
 
 def build_criterion(cfg: dict | None = None):
