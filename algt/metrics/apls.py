@@ -28,21 +28,27 @@ Geometry operations follow GEOS (shapely) formula by formula so that snapping de
 Edge order, and why the reference is not deterministic. networkx yields the edges of an
 undirected graph node by node (in node order), each node's edges to later nodes in the order of
 its adjacency; the pieces of a split edge are appended at the end of their endpoints'
-adjacencies. The reference's graphs are undirected *views* of DiGraphs whose neighbour sets are
-Python sets of string node names that contain random digits (``str(pos) + uuid``), so the initial
-order of a node's edges to later nodes is a random draw per run. It matters only where two edges
-are at exactly the same distance and lead to different results, i.e. for geometrically identical
-edges (two lanes leaving one node through coincident first nodes, common in crops of lane
-graphs): the reference then gives one of a few values, different from run to run (measured:
-``../shared/golden/full_public.json`` case 11 gives 0.992290, 0.992151 or 0.992430 depending on
-``PYTHONHASHSEED``). algt follows the reference's order dynamics exactly, with the initial order
-of each node's edges fixed to the graph's edge order (``order_seed=None``) or drawn at random
-(``order_seed=k``, one of the orders the reference can draw); :func:`order_sensitive` says
-whether a pair of graphs has such edges.
+adjacencies. The reference's graphs are undirected *views* of DiGraphs (``nx.to_undirected``),
+whose neighbour iteration is a Python set union of the successor and predecessor names
+(networkx ``UnionAtlas.__iter__``), and it names every node ``str(pos)`` plus the first 6
+decimal digits of ``uuid.uuid4()`` (``utils.prepare_graph_apls``). ``uuid4`` reads
+``os.urandom``: neither the reference's ``random.seed(0)`` nor ``PYTHONHASHSEED`` fixes those
+digits, so the initial order of each node's edges to later nodes is a fresh random draw on every
+run, and nothing recorded with the golden values can recover it. It matters only where unsplit
+edges of one node are at exactly the same distance from an inserted point and would insert it
+differently, i.e. for geometrically identical edges (two lanes leaving one node through
+coincident first nodes, common in crops of lane graphs): the reference then gives one of a few
+values (``../shared/golden/full_public.json`` case 11 gives 0.992290, 0.992151 or 0.992430 from
+run to run). algt follows the reference's order dynamics exactly, with the initial order of each
+node's edges fixed to the graph's edge order (``order_seed=None``, the default: reproducible) or
+drawn at random (``order_seed=k``); :func:`apls_values` enumerates every value the reference can
+give (exhaustively, over the orders of the edges that ever tie), and :func:`order_sensitive`
+says cheaply whether a pair of graphs has such edges.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -51,7 +57,7 @@ from scipy.spatial import KDTree
 
 from ._arrays import GraphArrays, undirected_csr
 
-__all__ = ["apls", "order_sensitive", "MetricGraph"]
+__all__ = ["apls", "apls_values", "order_sensitive", "MetricGraph", "TooManyOrders"]
 
 #: Distance blocks are computed at most this many float64 entries at a time (32 MiB): memory
 #: stays bounded whatever the graph sizes (a 5000-node prediction would need ~1 GB at once).
@@ -176,8 +182,10 @@ class _SnappedGraph:
     counter that grows as pieces are appended).
     """
 
-    def __init__(self, target: MetricGraph, order_seed: int | None = None, restricted: bool = True):
+    def __init__(self, target: MetricGraph, initial_seq: list[int] | None = None, restricted: bool = True,
+                 ties: set | None = None):
         self.target = target
+        self.ties = ties
         n = target.num_nodes
         self.xs = target.xy[:, 0].tolist()
         self.ys = target.xy[:, 1].tolist()
@@ -185,11 +193,7 @@ class _SnappedGraph:
         self.names: list = [("t", i) for i in range(n)]
         n_edges = len(target.edges)
         self.edge_ends = target.edges.tolist()
-        if order_seed is None:
-            seq = np.arange(n_edges)
-        else:
-            seq = np.random.default_rng(order_seed).permutation(n_edges)
-        self.initial_seq = seq.tolist()
+        self.initial_seq = list(range(n_edges)) if initial_seq is None else list(initial_seq)
         self.next_seq = n_edges
         self.chains: dict[int, list[int]] = {}  # split edge -> node chain from geometry start
         self.seqs: dict[int, list[int]] = {}  # split edge -> seq of each piece
@@ -214,6 +218,7 @@ class _SnappedGraph:
         """The first of ``pieces`` (``(edge, i)``) in (distance, edge order): ``(d, edge, i)``."""
         xs, ys = self.xs, self.ys
         best = None
+        keyed = []
         for edge, i in pieces:
             chain, seqs = self._pieces(edge)
             a, b = chain[i], chain[i + 1]
@@ -221,7 +226,43 @@ class _SnappedGraph:
             key = (d, min(a, b), seqs[i])
             if best is None or key < best[0]:
                 best = (key, edge, i)
+            if self.ties is not None:
+                keyed.append((key, edge))
+        if self.ties is not None:
+            self._record_tie(px, py, best[0], keyed)
         return best[0][0], best[1], best[2]
+
+    def _record_tie(self, px: float, py: float, best_key, keyed) -> None:
+        """Record the unsplit original edges tied with the winner on (distance, earlier end) when
+        they would insert the point differently: only their initial order (random, in the
+        reference) decided the choice. Ties between edges that all rename the same end node
+        (a point on a shared vertex) decide nothing and are not recorded."""
+        tied = sorted({edge for key, edge in keyed
+                       if key[:2] == best_key[:2] and edge not in self.chains})
+        if len(tied) < 2:
+            return
+        outcomes = set()
+        for edge in tied:
+            a, b = self.edge_ends[edge]
+            measure, length = _project(px, py, self.xs[a], self.ys[a], self.xs[b], self.ys[b])
+            if measure <= 0.0 or measure >= length:
+                outcomes.add(("name", self._end_taking_name(a, b, measure)))
+            else:
+                outcomes.add(("split", edge))
+        if len(outcomes) > 1:
+            self.ties.add(tuple(tied))
+
+    def _end_taking_name(self, a: int, b: int, measure: float) -> int | None:
+        """The end node of piece a-b that takes an inserted node's name when its projection lands
+        on an end (``measure <= 0``: at a, else at b); the reference tests the end earlier in
+        node order first. None: no end is within the coincidence buffer (unreachable with exact
+        end coordinates)."""
+        xs, ys = self.xs, self.ys
+        qx, qy = (xs[a], ys[a]) if measure <= 0.0 else (xs[b], ys[b])
+        for node in ((a, b) if a <= b else (b, a)):
+            if abs(qx - xs[node]) <= _COINCIDENT_BUFFER and abs(qy - ys[node]) <= _COINCIDENT_BUFFER:
+                return node
+        return None
 
     def candidates_near(self, px: float, py: float):
         """Pieces the reference searches on a large target: those touching a nearby named node."""
@@ -255,17 +296,14 @@ class _SnappedGraph:
         a, b = chain[i], chain[i + 1]
         measure, length = _project(px, py, xs[a], ys[a], xs[b], ys[b])
         if measure <= 0.0 or measure >= length:
-            # the projection is an end of the piece: the end node near it takes the name; the
-            # reference tests the piece's end earlier in node order first
-            qx, qy = (xs[a], ys[a]) if measure <= 0.0 else (xs[b], ys[b])
-            first, second = (a, b) if a <= b else (b, a)
-            for node in (first, second):
-                if abs(qx - xs[node]) <= _COINCIDENT_BUFFER and abs(qy - ys[node]) <= _COINCIDENT_BUFFER:
-                    self.names[node] = ("s", j)
-                    return
+            # the projection is an end of the piece: the end node near it takes the name
+            node = self._end_taking_name(a, b, measure)
+            if node is not None:
+                self.names[node] = ("s", j)
+                return
             # (unreachable with exact end coordinates) the reference leaves an isolated node
-            xs.append(qx)
-            ys.append(qy)
+            xs.append(xs[a] if measure <= 0.0 else xs[b])
+            ys.append(ys[a] if measure <= 0.0 else ys[b])
             self.names.append(("s", j))
             return
         frac = measure / length
@@ -333,13 +371,16 @@ def _nearest_edge_candidates(source: MetricGraph, target: MetricGraph):
     return out
 
 
-def _snap(source: MetricGraph, target: MetricGraph, order_seed: int | None = None, restricted: bool = True):
+def _snap(source: MetricGraph, target: MetricGraph, initial_seq: list[int] | None = None,
+          restricted: bool = True, ties: set | None = None):
     """Insert all source nodes into target.
 
+    ``initial_seq``: the initial order key of each target edge (default: edge order); ``ties``: a
+    set that receives every group of unsplit target edges whose order decided an insertion.
     Returns the snapped graph ``(n, u, v, length)`` and, per source node j, its node index there
     (-1 where it did not snap). Raises :class:`ReferenceFailure` where the reference raises.
     """
-    snapped = _SnappedGraph(target, order_seed, restricted)
+    snapped = _SnappedGraph(target, initial_seq, restricted, ties)
     if source.num_nodes:
         sx, sy = source.xy[:, 0].tolist(), source.xy[:, 1].tolist()
         if snapped.use_kd:
@@ -419,12 +460,45 @@ def order_sensitive(gt: GraphArrays, pred: GraphArrays) -> bool:
     return False
 
 
+def _metric_graphs(gt: GraphArrays, pred: GraphArrays):
+    """``(g_gt, g_pred)``, or None where the reference scores 0 before any snapping."""
+    g_gt, g_pred = MetricGraph(gt), MetricGraph(pred)
+    if g_pred.num_nodes and gt.num_nodes and len(g_pred.edges) == 0:
+        return None  # reference: argmin of an empty sequence inserting GT nodes into pred
+    if g_gt.num_nodes == 0 or g_pred.num_nodes == 0 or len(g_gt.edges) == 0:
+        return None
+    return g_gt, g_pred
+
+
+def _native(g: MetricGraph):
+    return _csr(g.num_nodes, g.edges[:, 0], g.edges[:, 1], g.length)
+
+
+def _direction(source: MetricGraph, target: MetricGraph, initial_seq, restricted: bool,
+               ties: set | None = None) -> float | None:
+    """C of ``source`` snapped onto ``target`` (None where the reference raises)."""
+    try:
+        snapped, where = _snap(source, target, initial_seq, restricted, ties)
+    except ReferenceFailure:
+        return None
+    return _path_similarity(_native(source), _csr(*snapped), where)
+
+
+def _harmonic(c_gt_onto_pred: float | None, c_pred_onto_gt: float | None) -> float:
+    if c_gt_onto_pred is None or c_pred_onto_gt is None:
+        return 0.0
+    if c_gt_onto_pred <= 0 or c_pred_onto_gt <= 0 or math.isnan(c_gt_onto_pred) or math.isnan(c_pred_onto_gt):
+        return 0.0
+    return float(2.0 / (1.0 / c_gt_onto_pred + 1.0 / c_pred_onto_gt))
+
+
 def apls(gt: GraphArrays, pred: GraphArrays, order_seed: int | None = None, search: str = "reference") -> float:
     """APLS of ``pred`` against ``gt``; 0 where the reference fails.
 
     ``order_seed``: None = the fixed initial edge order (the graphs' edge order), an int = a
     random initial order of each node's edges, one of the orders the reference itself draws (it
-    changes the result only where :func:`order_sensitive` is true).
+    changes the result only where :func:`order_sensitive` is true; :func:`apls_values` gives
+    every value the reference can produce).
     ``search``: ``"reference"`` (the official search, restricted on targets of more than 1000
     nodes, failing there when a point's 20 nearest nodes have no edge left) or ``"all"`` (every
     insertion searches all edges, the definition without that shortcut; equal to the reference
@@ -432,26 +506,93 @@ def apls(gt: GraphArrays, pred: GraphArrays, order_seed: int | None = None, sear
     graphs of 2000+ nodes (its sampling branch raises on Python 3.11 and it reports 0); algt
     computes the all-nodes definition there.
     """
+    restricted = _check_search(search)
+    graphs = _metric_graphs(gt, pred)
+    if graphs is None:
+        return 0.0
+    g_gt, g_pred = graphs
+    seq_pred = seq_gt = None
+    if order_seed is not None:
+        seq_pred = np.random.default_rng(order_seed).permutation(len(g_pred.edges)).tolist()
+        seq_gt = np.random.default_rng(order_seed + 1).permutation(len(g_gt.edges)).tolist()
+    return _harmonic(_direction(g_gt, g_pred, seq_pred, restricted),  # GT nodes into pred
+                     _direction(g_pred, g_gt, seq_gt, restricted))  # pred nodes into GT
+
+
+def _check_search(search: str) -> bool:
     if search not in ("reference", "all"):
         raise ValueError(f"unknown APLS search {search!r}: expected 'reference' or 'all'")
-    restricted = search == "reference"
-    g_gt, g_pred = MetricGraph(gt), MetricGraph(pred)
-    if g_pred.num_nodes and gt.num_nodes and len(g_pred.edges) == 0:
-        return 0.0  # reference: argmin of an empty sequence inserting GT nodes into pred
-    if g_gt.num_nodes == 0 or g_pred.num_nodes == 0:
-        return 0.0
-    if len(g_gt.edges) == 0:
-        return 0.0
-    seeds = (None, None) if order_seed is None else (order_seed, order_seed + 1)
-    try:
-        snapped_pred, where_gt = _snap(g_gt, g_pred, seeds[0], restricted)  # GT nodes into pred
-        snapped_gt, where_pred = _snap(g_pred, g_gt, seeds[1], restricted)  # pred nodes into GT
-    except ReferenceFailure:
-        return 0.0
-    native_gt = _csr(g_gt.num_nodes, g_gt.edges[:, 0], g_gt.edges[:, 1], g_gt.length)
-    native_pred = _csr(g_pred.num_nodes, g_pred.edges[:, 0], g_pred.edges[:, 1], g_pred.length)
-    c_gt_onto_pred = _path_similarity(native_gt, _csr(*snapped_pred), where_gt)
-    c_pred_onto_gt = _path_similarity(native_pred, _csr(*snapped_gt), where_pred)
-    if c_gt_onto_pred <= 0 or c_pred_onto_gt <= 0 or math.isnan(c_gt_onto_pred) or math.isnan(c_pred_onto_gt):
-        return 0.0
-    return float(2.0 / (1.0 / c_gt_onto_pred + 1.0 / c_pred_onto_gt))
+    return search == "reference"
+
+
+class TooManyOrders(RuntimeError):
+    """The initial orders that matter exceed the enumeration budget."""
+
+
+def _orders(target: MetricGraph, involved: dict[int, list[int]]):
+    """Every initial edge order that permutes, at each node, its involved edges among their own
+    order slots (the other edges keep theirs)."""
+    nodes = sorted(involved)
+    groups = [sorted(involved[n]) for n in nodes]
+    for perms in itertools.product(*(itertools.permutations(g) for g in groups)):
+        seq = list(range(len(target.edges)))
+        for group, perm in zip(groups, perms):
+            for slot, edge in zip(group, perm):
+                seq[edge] = slot
+        yield seq
+
+
+def _direction_values(source: MetricGraph, target: MetricGraph, restricted: bool, max_orders: int) -> set:
+    """Every C the reference can produce for ``source`` snapped onto ``target``.
+
+    The reference's initial order of a node's edges to later nodes is random (see the module
+    docstring); it decides an insertion only where unsplit edges of one node tie on distance. The
+    orders are enumerated exhaustively over the edges found in such ties, grown until no order
+    reveals a new tie (a tie never met in any of them cannot change the result)."""
+    involved: dict[int, set[int]] = {}
+    done: set[tuple] = set()
+    values: set = set()
+    while True:
+        grown = False
+        groups = {n: list(e) for n, e in involved.items()}
+        count = math.prod(math.factorial(len(g)) for g in groups.values())
+        if count > max_orders:
+            raise TooManyOrders(f"{count} initial edge orders decide APLS here (budget {max_orders})")
+        for seq in _orders(target, groups):
+            key = tuple(seq)
+            if key in done:
+                continue
+            done.add(key)
+            ties: set = set()
+            values.add(_direction(source, target, seq, restricted, ties))
+            for tied in ties:
+                node = int(target.edges[tied[0], 0])
+                have = involved.setdefault(node, set())
+                if not have.issuperset(tied):
+                    have.update(tied)
+                    grown = True
+        if not grown:
+            return values
+
+
+def apls_values(gt: GraphArrays, pred: GraphArrays, search: str = "reference",
+                max_orders: int = 4096) -> list[float]:
+    """Every APLS value the official evaluator can give for this pair, sorted (one value where
+    its random edge order does not matter; values within 1e-12 merged).
+
+    Each direction is enumerated over the initial edge orders that can change it (the orders of
+    the GT and of the predicted graph are independent draws in the reference); raises
+    :class:`TooManyOrders` if one direction has more than ``max_orders`` such orders."""
+    restricted = _check_search(search)
+    graphs = _metric_graphs(gt, pred)
+    if graphs is None:
+        return [0.0]
+    g_gt, g_pred = graphs
+    onto_pred = _direction_values(g_gt, g_pred, restricted, max_orders)
+    onto_gt = _direction_values(g_pred, g_gt, restricted, max_orders)
+    values = sorted({_harmonic(a, b) for a in onto_pred for b in onto_gt})
+    merged = [values[0]]
+    for v in values[1:]:
+        if v - merged[-1] > 1e-12:
+            merged.append(v)
+    return merged

@@ -2,9 +2,10 @@
 
 The official APLS is not a deterministic function of its input on graphs with geometrically
 identical edges (see :mod:`algt.metrics.apls`): its edge order comes from Python set iteration
-over random string names. For those cases the golden value must be one of the values algt gives
-over the initial edge orders it can draw (the same values the reference gives on reruns); for
-all other cases every order gives the same value and it must equal the golden one.
+over node names with random digits (``uuid4``, from ``os.urandom``: no seed controls it). For
+those cases the golden value must be one of the values :func:`apls_values` enumerates (every
+value the reference can produce); for all other cases that set is the golden value alone, and
+algt's default APLS equals it.
 """
 
 import json
@@ -20,10 +21,10 @@ from algt.cli import main
 from algt.graph.io import graph_from_json, save_benchmark_pickle
 from algt.metrics import evaluate_submission
 from algt.metrics._arrays import GraphArrays, graph_arrays
-from algt.metrics.apls import apls, order_sensitive
+from algt.metrics.apls import apls, apls_values, order_sensitive
 from algt.metrics.full import FULL_METRIC_NAMES, evaluate_full_arrays, parse_tile_id, prepare_full_lgp
 
-ORDER_SEEDS = range(16)
+ORDER_SEEDS = range(6)
 
 
 def _golden_path() -> Path:
@@ -61,30 +62,35 @@ def golden_submission():
     return cases, gt, pred
 
 
+#: Number of APLS values the reference can give on the order-sensitive golden cases (the same
+#: counts were seen on reruns of the official code path under 20 ``PYTHONHASHSEED``s).
+POSSIBLE_APLS_VALUES = {"full-01": 2, "full-04": 4, "full-06": 2, "full-11": 3, "full-12": 4}
+
+
 @pytest.mark.parametrize("case", _cases())
 def test_golden_full_case(case):
     """Every Full-LGP metric exact; APLS exact where the reference is deterministic, else one
-    of the values of the reference's possible edge orders."""
+    of the values the reference can produce (all enumerated)."""
     _require(case)
     gt_city, pred_city = graph_arrays(graph_from_json(case["gt"])), graph_arrays(graph_from_json(case["pred"]))
     metrics = evaluate_full_arrays(gt_city, pred_city, case["sample_id"])
     assert set(metrics) == set(FULL_METRIC_NAMES)  # no SDA in the Full-LGP task
     gt, pred = prepare_full_lgp(gt_city, pred_city, case["sample_id"])
-    sensitive = order_sensitive(gt, pred)
+    values = apls_values(gt, pred)
+    expected_count = POSSIBLE_APLS_VALUES.get(case["id"][:7], 1)
+    assert len(values) == expected_count, values
     for name in FULL_METRIC_NAMES:
         ref = case["metrics"][name]
-        if name == "apls" and sensitive:
-            continue
         if ref is None:
             assert math.isnan(metrics[name]), name
-        else:
+        elif name != "apls" or expected_count == 1:
             assert abs(metrics[name] - ref) <= 1e-9, (name, metrics[name], ref)
     ref = case["metrics"]["apls"]
-    values = [apls(gt, pred, order_seed=s) for s in ORDER_SEEDS]
-    if sensitive:
-        assert any(abs(v - ref) <= 1e-9 for v in values), (ref, sorted(set(values)))
-    else:
-        assert max(values) - min(values) <= 1e-12, "an order-insensitive case changed with the order"
+    assert any(abs(v - ref) <= 1e-9 for v in values), (ref, values)
+    # the default order and random orders give values of the enumerated set
+    for seed in (None, *ORDER_SEEDS):
+        value = apls(gt, pred, order_seed=seed)
+        assert min(abs(v - value) for v in values) <= 1e-12, (seed, value, values)
 
 
 def test_golden_full_submission(golden_submission):
