@@ -76,8 +76,16 @@ def _prepare(gt_graph, pred_graph, where: str, task: str):
         pred = pred_graph if isinstance(pred_graph, GraphArrays) else \
             graph_arrays(pred_graph, f"prediction {where}")
     except ValueError as exc:
+        if task == "planning":  # unusable: routes on it fail, as on a missing prediction
+            return gt, _EMPTY, f"invalid prediction, {_UNUSABLE_PLANNING}: {exc}"
         return None, {m: 0.0 for m in names}, f"invalid prediction, scored 0: {exc}"
     return gt, pred, None
+
+
+#: How the Planning task scores a prediction it cannot use (invalid, or failing to score): as an
+#: empty graph, so that every walk fails (the official per-walk penalty), never MMD = MED = 0,
+#: which would read as perfect routes.
+_UNUSABLE_PLANNING = "scored as an empty graph (MMD = MED = 5000 px, SR 0)"
 
 
 def _score(gt_graph, pred_graph, where: str, task: str = "successor", sample_id: str = "",
@@ -87,13 +95,18 @@ def _score(gt_graph, pred_graph, where: str, task: str = "successor", sample_id:
     gt, pred, reason = _prepare(gt_graph, pred_graph, where, task)
     if gt is None:
         return pred, reason, False
+    if task == "planning":
+        try:
+            gt, prepared = prepare_full_lgp(gt, pred, sample_id)
+            return planning_metrics(gt, prepared, tile_rng(planning_seed, sample_id)), reason, False
+        except Exception as exc:  # noqa: BLE001 -- one sample never takes the run down
+            return (planning_metrics(gt, _EMPTY, tile_rng(planning_seed, sample_id)),
+                    f"prediction {where} could not be scored, {_UNUSABLE_PLANNING} "
+                    f"({type(exc).__name__}: {exc})", False)
     try:
         if task == "full":
             metrics = evaluate_full_arrays(gt, pred, sample_id, apls_search=apls_search)
             return metrics, degenerate_reason(pred), order_sensitive(*prepare_full_lgp(gt, pred, sample_id))
-        if task == "planning":
-            gt, pred = prepare_full_lgp(gt, pred, sample_id)
-            return planning_metrics(gt, pred, tile_rng(planning_seed, sample_id)), None, False  # empty: routes fail
         return (evaluate_arrays(gt, pred, apls_search=apls_search), degenerate_reason(pred),
                 order_sensitive(gt, pred))
     except Exception as exc:  # noqa: BLE001 -- one sample never takes the run down
@@ -259,6 +272,8 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
                 gt, pred, reason = _prepare(*graphs(key))
                 if gt is None:
                     store((key, (pred, reason, False)))
+                elif reason is not None:  # Planning: an unusable prediction, scored here
+                    store((key, _score(*graphs(key), key[1], apls_search, planning_seed)))
                 else:
                     tasks.append((key, gt, pred, graphs(key)[2], task, apls_search, planning_seed))
             with multiprocessing.get_context("spawn").Pool(workers) as pool:

@@ -29,6 +29,12 @@ route (same), or a GT route of a single node (``interp1d`` needs two points; cou
 failure here). Both graphs get the Full-LGP preparation first (tile offset subtracted, predicted
 nodes >= 50 px from every GT node removed): the benchmark does not say, and it keeps the three
 whole-tile tasks on the same graphs.
+
+An unusable prediction (missing, empty, without connections, invalid such as a node without
+``pos``, or one whose scoring raises) is scored as an empty graph: every walk with a GT route
+gets the official penalty MMD = MED = 5000 px and SR is 0 (``algt.metrics.evaluate``; the
+official code itself raises on an empty prediction). It never scores MMD = MED = 0, which would
+read as perfect routes; NaN is kept for tiles whose GT graph allows no walk.
 """
 
 from __future__ import annotations

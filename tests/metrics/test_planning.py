@@ -57,3 +57,36 @@ def test_seeded_per_tile_and_submission_pooling():
     per = result.per_sample["austin"]
     assert per["austin_0_0_0"]["mmd"] == 0.0 and per["austin_1_0_0"]["mmd"] == FAILED_DISTANCE
     assert result.overall["sr"] == 0.5
+
+
+def test_unusable_prediction_is_scored_as_failed_routes_not_as_perfect():
+    """A prediction the evaluator cannot use (a node without ``pos``) or that fails to score
+    gets the official per-walk penalty of an empty graph (MMD = MED = 5000 px, SR 0), and is
+    listed under failures; MMD = MED = 0 would read as perfect routes."""
+    no_pos = _loop()
+    del no_pos.nodes[7]["pos"]
+    annotations = {"austin": {"eval": {"austin_0_0_0": _loop(), "austin_1_0_0": _loop()}}}
+    submission = {"austin": {"eval": {"austin_0_0_0": no_pos, "austin_1_0_0": _loop()}}}
+    result = evaluate_submission(annotations, submission, task="planning", planning_seed=3)
+    per = result.per_sample["austin"]
+    assert per["austin_0_0_0"] == {"mmd": FAILED_DISTANCE, "med": FAILED_DISTANCE, "sr": 0.0}
+    assert per["austin_1_0_0"] == {"mmd": 0.0, "med": 0.0, "sr": 1.0}
+    assert "empty graph" in result.failures["austin"]["austin_0_0_0"]
+    assert result.overall["mmd"] == FAILED_DISTANCE / 2 and result.overall["sr"] == 0.5
+
+
+def test_prediction_failing_to_score_gets_the_empty_graph_penalty(monkeypatch):
+    from algt.metrics import evaluate as evaluate_module
+
+    real = evaluate_module.planning_metrics
+
+    def failing(gt, pred, rng):
+        if pred.num_nodes:
+            raise RuntimeError("boom")
+        return real(gt, pred, rng)
+
+    monkeypatch.setattr(evaluate_module, "planning_metrics", failing)
+    result = evaluate_submission({"austin": {"eval": {"austin_0_0_0": _loop()}}},
+                                 {"austin": {"eval": {"austin_0_0_0": _loop()}}}, task="planning")
+    assert result.per_sample["austin"]["austin_0_0_0"] == {"mmd": FAILED_DISTANCE, "med": FAILED_DISTANCE, "sr": 0.0}
+    assert "boom" in result.failures["austin"]["austin_0_0_0"]
