@@ -12,10 +12,10 @@ pose is left or --max-poses were driven. A killed run resumes from DIR/map-state
 
 Writes DIR/full_lgp.pickle (the benchmark's Full-LGP format {city: {split: {tile_id: DiGraph}}},
 city pixels), DIR/graph.geojson (one directed LineString per edge; image pixels, or the CRS of a
-GeoTIFF read with rasterio), DIR/overlay.png and DIR/summary.json (poses, nodes, time).
-PNG/JPEG are plain pixels: give their resolution with --gsd (m/px, default 0.15). GeoTIFFs need
-rasterio for their georeference (not a dependency of algt; without it the pixels are read and
---gsd applies). The tile id (city_i_X_Y) comes from the image name (as 'algt synth --task full'
+GeoTIFF), DIR/overlay.png and DIR/summary.json (poses, nodes, time).
+PNG/JPEG are plain pixels: give their resolution with --gsd (m/px, default 0.15). A GeoTIFF
+(north-up, square pixels, read with rasterio) gives its resolution and CRS; --gsd overrides the
+resolution. The tile id (city_i_X_Y) comes from the image name (as 'algt synth --task full'
 writes them) or --tile-id. With --oracle the GT successor graphs of --gt replace the model
 (the aggregation's upper bound); with --gt the Full-LGP metrics are printed.
 
@@ -30,7 +30,7 @@ examples:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("image", help="aerial image (PNG, JPEG, TIFF; GeoTIFF with rasterio)")
+    parser.add_argument("image", help="aerial image (PNG, JPEG, TIFF or GeoTIFF)")
     parser.add_argument("--checkpoint", default=None, help="checkpoint written by 'algt train'")
     parser.add_argument("--oracle", action="store_true", help="drive with the GT successor graphs of --gt")
     parser.add_argument("--gt", default=None,
@@ -72,12 +72,6 @@ def run(args) -> int:
     tile = args.tile_id or default_tile_id(args.image)
     gt_city = load_tile_gt(args.gt, tile) if args.gt else None
     gt_image = gt_in_image_pixels(gt_city, tile) if gt_city is not None else None
-    if Path(args.image).suffix.lower() in (".tif", ".tiff"):
-        from algt.mapping.io import _rasterio
-
-        if _rasterio() is None:
-            console.print("[yellow]note: rasterio is not installed: the TIFF is read as plain pixels "
-                          "(no georeference; --gsd gives its resolution)")
     config = MapConfig(seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
                        merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size)
     if args.oracle:

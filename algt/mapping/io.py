@@ -25,11 +25,16 @@ _GEOTIFF = (".tif", ".tiff")
 class AerialImage:
     """An aerial image resampled to the model's 0.15 m/px.
 
+    Pixel coordinates (of graph nodes too) put ``(x, y)`` at the centre of the pixel in column x,
+    row y, as OpenCV draws and resizes.
+
     Attributes:
         rgb: ``(H, W, 3)`` uint8 at 0.15 m/px.
         scale: model pixels per source pixel (``gsd / 0.15``).
         source_size: ``(width, height)`` of the source image in its own pixels.
-        transform: affine (a, b, c, d, e, f) source pixel -> CRS coordinates, or None.
+        transform: affine (a, b, c, d, e, f) source pixel corner coordinates -> CRS coordinates
+            (rasterio's convention: ``x = a * col + b * row + c``, ``y = d * col + e * row + f``),
+            or None.
         crs: the CRS as a string (e.g. ``EPSG:32617``), or None.
     """
 
@@ -40,39 +45,59 @@ class AerialImage:
     crs: str | None = None
 
 
-def _rasterio():
+def _read_geotiff(path: Path, gsd: float | None):
+    """``(rgb, transform, crs, gsd)`` of a (Geo)TIFF read with rasterio; a TIFF without a
+    georeference gives ``transform = crs = None``. The resolution (metres per pixel) comes from
+    the transform and the CRS's linear unit unless ``gsd`` is given."""
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
     try:
-        import rasterio  # optional: only for GeoTIFFs with a georeference
-    except ImportError:
-        return None
-    return rasterio
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with rasterio.open(path) as src:
+                if src.count < 3:
+                    raise ValueError(f"{path}: expected an RGB image with 3 bands, got {src.count}")
+                rgb = np.moveaxis(src.read([1, 2, 3]), 0, -1)
+                t, crs = src.transform, src.crs
+    except RasterioIOError as exc:
+        raise ValueError(f"{path}: not a readable image (PNG, JPEG or TIFF): {exc}") from exc
+    if crs is None:
+        return rgb, None, None, gsd
+    if t.b != 0 or t.d != 0:
+        raise ValueError(f"{path}: rotated or sheared GeoTIFF (transform {tuple(t)[:6]}): "
+                         "warp it north-up first (e.g. gdalwarp)")
+    if not math.isclose(abs(t.a), abs(t.e), rel_tol=1e-6):
+        raise ValueError(f"{path}: pixels are not square ({abs(t.a)} x {abs(t.e)} CRS units): "
+                         "resample it to square pixels first")
+    if gsd is None:
+        if crs.is_geographic:
+            raise ValueError(f"{path}: the CRS {crs} is geographic (degrees): give the resolution "
+                             "with --gsd, or reproject to a metric CRS")
+        unit, to_metres = crs.linear_units_factor
+        gsd = float(abs(t.a) * to_metres)
+    return rgb, (t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), gsd
 
 
 def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> AerialImage:
     """Read an RGB aerial image and resample it to 0.15 m/px.
 
-    PNG/JPEG (and TIFF without rasterio) are plain pixels: ``gsd`` (metres per pixel) says their
-    resolution, default 0.15. A GeoTIFF read with rasterio (when installed) takes its resolution
-    and georeference from the file (``gsd`` overrides the resolution).
+    PNG/JPEG are plain pixels: ``gsd`` (metres per pixel) says their resolution, default 0.15.
+    A GeoTIFF (read with rasterio) takes its resolution and georeference from the file
+    (``gsd`` overrides the resolution); a TIFF without a georeference is plain pixels.
 
     Raises:
-        FileNotFoundError: no such file. ValueError: not a readable 8-bit RGB image, bad gsd.
+        FileNotFoundError: no such file. ValueError: not a readable 8-bit RGB image, bad gsd, a
+        GeoTIFF that is rotated, has non-square pixels or degrees without ``gsd``.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: image not found")
     transform = crs = None
-    rasterio = _rasterio() if path.suffix.lower() in _GEOTIFF else None
-    if rasterio is not None:
-        with rasterio.open(path) as src:
-            if src.count < 3:
-                raise ValueError(f"{path}: expected an RGB GeoTIFF with 3 bands, got {src.count}")
-            rgb = np.moveaxis(src.read([1, 2, 3]), 0, -1)
-            t = src.transform
-            transform = (t.a, t.b, t.c, t.d, t.e, t.f)
-            crs = str(src.crs) if src.crs else None
-            if gsd is None and t.b == 0 and t.d == 0:
-                gsd = float(abs(t.a))
+    if path.suffix.lower() in _GEOTIFF:
+        rgb, transform, crs, gsd = _read_geotiff(path, gsd)
     else:
         raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if raw is None:
@@ -96,12 +121,15 @@ def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> Aeri
 
 
 def _source_xy(image: AerialImage, xy: np.ndarray) -> np.ndarray:
-    """Model px -> source px -> CRS coordinates when georeferenced."""
-    src = xy / image.scale
+    """Model px ``(N, 2)`` -> source px (the inverse of OpenCV's resize, per axis, with the
+    sizes it resized to) -> CRS coordinates of those points when georeferenced."""
+    (w, h), (mw, mh) = image.source_size, image.rgb.shape[1::-1]
+    src = (xy + 0.5) * np.array([w / mw, h / mh]) - 0.5
     if image.transform is None:
         return src
     a, b, c, d, e, f = image.transform
-    return np.column_stack([a * src[:, 0] + b * src[:, 1] + c, d * src[:, 0] + e * src[:, 1] + f])
+    corner = src + 0.5  # the affine maps pixel corners: a pixel's centre is at +0.5
+    return np.column_stack([a * corner[:, 0] + b * corner[:, 1] + c, d * corner[:, 0] + e * corner[:, 1] + f])
 
 
 def write_geojson(path: str | os.PathLike, graph: nx.DiGraph, image: AerialImage) -> None:

@@ -160,7 +160,8 @@ def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
 
 
 def test_geojson_in_the_crs_of_a_georeferenced_image(tmp_path):
-    """The CRS path (rasterio is optional): model px -> source px -> affine transform."""
+    """The CRS path: model px -> source px (the inverse of the resize, pixel centres) -> affine
+    transform of pixel corners."""
     from algt.mapping.io import AerialImage, write_geojson
 
     image = AerialImage(np.zeros((10, 10, 3), np.uint8), scale=2.0, source_size=(5, 5),
@@ -170,5 +171,73 @@ def test_geojson_in_the_crs_of_a_georeferenced_image(tmp_path):
     data = json.loads((tmp_path / "g.geojson").read_text())
     assert data["properties"]["crs"] == "EPSG:32617"
     (x0, y0), (x1, y1) = data["features"][0]["geometry"]["coordinates"]
-    assert (x0, y0) == pytest.approx((500000.3, 3999999.4)) and (x1, y1) == pytest.approx((500000.9, 3999999.4))
+    # model px 2 -> source px centre 0.75 -> corner coordinate 1.25 -> 500000 + 0.3 * 1.25
+    assert (x0, y0) == pytest.approx((500000.375, 4000000.0 - 0.3 * 2.25), rel=0, abs=1e-6)
+    assert (x1, y1) == pytest.approx((500000.0 + 0.3 * 3.25, 4000000.0 - 0.3 * 2.25), rel=0, abs=1e-6)
     assert data["features"][0]["properties"] == {"from": 0, "to": 1}
+
+
+def _write_geotiff(path, width, height, transform, crs, bands=3, dtype="uint8"):
+    import rasterio
+
+    data = (np.arange(bands * height * width) % 251).astype(dtype).reshape(bands, height, width)
+    with rasterio.open(path, "w", driver="GTiff", width=width, height=height, count=bands, dtype=dtype,
+                       crs=crs, transform=transform) as dst:
+        dst.write(data)
+    return data
+
+
+def test_geotiff_georeference_resolution_and_geojson(tmp_path):
+    """A 0.3 m/px GeoTIFF (UTM) is resampled to 0.15 m/px (twice the size) and the GeoJSON is
+    in its CRS: the model pixel whose corner lands on source pixel corner (10, 5) maps to the
+    transform of that corner."""
+    from rasterio.transform import from_origin
+
+    from algt.mapping.io import write_geojson
+
+    path = tmp_path / "area.tif"
+    data = _write_geotiff(path, 40, 30, from_origin(500000.0, 4000000.0, 0.3, 0.3), "EPSG:32617")
+    image = load_aerial_image(path)
+    assert image.rgb.shape == (60, 80, 3) and image.scale == pytest.approx(2.0)
+    assert image.crs == "EPSG:32617" and image.transform == pytest.approx((0.3, 0, 500000.0, 0, -0.3, 4000000.0))
+    # the resampled pixels come from the file's bands (not a blank or a different band order)
+    assert np.array_equal(load_aerial_image(path, gsd=0.15).rgb, np.moveaxis(data, 0, -1))
+    write_geojson(tmp_path / "g.geojson", _path([(19.5, 9.5), (39.5, 9.5)]), image)
+    out = json.loads((tmp_path / "g.geojson").read_text())
+    assert out["properties"]["crs"] == "EPSG:32617"
+    coords = np.array(out["features"][0]["geometry"]["coordinates"])
+    assert np.allclose(coords, [[500003.0, 3999998.5], [500006.0, 3999998.5]], rtol=0, atol=1e-6)
+
+
+def test_geotiff_units_and_refusals(tmp_path):
+    from affine import Affine
+    from rasterio.transform import from_origin
+
+    feet = tmp_path / "feet.tif"  # NAD83 / Pennsylvania South (US survey feet), 1 ft pixels
+    _write_geotiff(feet, 20, 20, from_origin(2000000.0, 300000.0, 1.0, 1.0), "EPSG:2272")
+    assert load_aerial_image(feet).scale * 0.15 == pytest.approx(0.3048006, rel=1e-6)
+    degrees = tmp_path / "wgs84.tif"
+    _write_geotiff(degrees, 20, 20, from_origin(-80.0, 40.0, 1e-5, 1e-5), "EPSG:4326")
+    with pytest.raises(ValueError, match="geographic"):
+        load_aerial_image(degrees)
+    assert load_aerial_image(degrees, gsd=0.3).crs == "EPSG:4326"
+    rotated = tmp_path / "rotated.tif"
+    _write_geotiff(rotated, 20, 20, Affine(0.2, 0.1, 500000.0, 0.1, -0.2, 4000000.0), "EPSG:32617")
+    with pytest.raises(ValueError, match="rotated.tif: rotated or sheared"):
+        load_aerial_image(rotated)
+    grey = tmp_path / "grey.tif"
+    _write_geotiff(grey, 20, 20, from_origin(500000.0, 4000000.0, 0.15, 0.15), "EPSG:32617", bands=1)
+    with pytest.raises(ValueError, match="3 bands, got 1"):
+        load_aerial_image(grey)
+    deep = tmp_path / "deep.tif"
+    _write_geotiff(deep, 20, 20, from_origin(500000.0, 4000000.0, 0.15, 0.15), "EPSG:32617", dtype="uint16")
+    with pytest.raises(ValueError, match="8-bit"):
+        load_aerial_image(deep)
+    plain = tmp_path / "plain.tif"  # a TIFF without georeference: plain pixels, --gsd applies
+    cv2.imwrite(str(plain), np.zeros((12, 16, 3), np.uint8))
+    image = load_aerial_image(plain, gsd=0.3)
+    assert image.transform is None and image.crs is None and image.rgb.shape == (24, 32, 3)
+    junk = tmp_path / "junk.tif"
+    junk.write_bytes(b"not a tiff")
+    with pytest.raises(ValueError, match="junk.tif: not a readable image"):
+        load_aerial_image(junk)
