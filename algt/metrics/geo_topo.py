@@ -25,6 +25,7 @@ of the reference's stack order.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -41,6 +42,7 @@ TOPO_RADIUS = 400.0  # pixels of accumulated path length
 TOPO_EVERY = 10  # a TOPO evaluation at every 10th accepted GEO match
 _BOUND = 4096  # the reference drops interpolated points outside [0, 4096)
 _REACH_CHUNK = 64  # sources per Dijkstra block in reach_sets (bounds memory)
+_VISIT_CACHE_ENTRIES = 2 ** 22  # memoised visit orders per point graph (8 bytes each: 32 MiB)
 
 
 @dataclass
@@ -56,13 +58,26 @@ class PointGraph:
     _adjacency: list | None = field(default=None, repr=False)
     _points: list | None = field(default=None, repr=False)
     _index: dict | None = field(default=None, repr=False)
+    _visits: dict = field(default_factory=dict, repr=False)  # source -> visit_order(source)
+    _visit_entries: int = field(default=0, repr=False)
 
     @property
     def num_points(self) -> int:
         return int(self.xy.shape[0])
 
     def visit_order(self, source: int) -> list[int]:
-        """Points in the iteration order of the reference's ``list(visited)`` set."""
+        """Points in the iteration order of the reference's ``list(visited)`` set (memoised per
+        source: the reach sets and the exact tie orders of one TOPO evaluation ask for the same
+        sources)."""
+        cached = self._visits.get(source)
+        if cached is None:
+            cached = self._visit_order(source)
+            if self._visit_entries + len(cached) <= _VISIT_CACHE_ENTRIES:  # memory stays bounded
+                self._visits[source] = cached
+                self._visit_entries += len(cached)
+        return cached
+
+    def _visit_order(self, source: int) -> list[int]:
         if self._adjacency is None:
             xs = self.xy[:, 0].tolist()
             ys = self.xy[:, 1].tolist()
@@ -308,8 +323,8 @@ def _greedy_pass(a: np.ndarray, b: np.ndarray, r: np.ndarray, num_a: int, num_b:
         if (ta and ta != g) or (tb and tb != g):
             continue  # not live
         if seen_a[x] == g or (check_b and seen_b[y] == g):
-            start = int(np.searchsorted(group_of, g))  # group_of is non-decreasing
-            stop = int(np.searchsorted(group_of, g, side="right"))
+            start = bisect.bisect_left(group_of, g)  # group_of is a non-decreasing list
+            stop = bisect.bisect_right(group_of, g)
             return np.array([p for p in accepted if p < start], dtype=np.int64), (start, stop)
         seen_a[x] = g
         seen_b[y] = g
