@@ -6,6 +6,13 @@ with the ratio; then peak traced memory of APLS on each larger tile. Larger tile
 synthetic worlds (GT) against a jittered copy with 5 % of the edges dropped (prediction).
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_full_lgp.py [--sizes 1200 3000] [--baseline a6318c9]
+        [--official-geotopo urbanlanegraph_evaluator.metrics.geotopo | PATH.py]
+
+``--official-geotopo``: time the official GEO/TOPO on every case too (the module of the official
+evaluator's ``Evaluator(gt, pred).topoMetric()``, installed from the benchmark's repository, or a
+file with that interface), print the speed-up of algt's GEO/TOPO and check that the four values
+agree (1e-9). Its input is built the way the official ``nx_to_geo_topo_format`` does (node keys =
+int-truncated positions, successor lists without repeats).
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -33,6 +41,7 @@ from algt.metrics._arrays import GraphArrays, graph_arrays  # noqa: E402
 from algt.metrics.apls import apls  # noqa: E402
 from algt.metrics.core import evaluate_arrays  # noqa: E402
 from algt.metrics.full import FULL_AREA_SIZE, prepare_full_lgp  # noqa: E402
+from algt.metrics.geo_topo import geo_topo_metrics  # noqa: E402
 
 
 def load_baseline(rev: str):
@@ -48,6 +57,28 @@ def load_baseline(rev: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.apls
+
+
+def load_official_geotopo(name: str):
+    """The official GEO/TOPO ``Evaluator`` class from a module name or a .py file."""
+    if name.endswith(".py"):
+        spec = importlib.util.spec_from_file_location("official_geotopo", name)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    else:
+        module = importlib.import_module(name)
+    return module.Evaluator
+
+
+def neighbour_dict(graph: GraphArrays) -> dict:
+    """The official GEO/TOPO input: ``{(int x, int y): [successor keys]}`` in edge order."""
+    keys = [tuple(k) for k in np.trunc(graph.pos).astype(np.int64).tolist()]
+    out: dict = {}
+    for u, v in graph.edges.tolist():
+        successors = out.setdefault(keys[u], [])
+        if keys[v] not in successors:
+            successors.append(keys[v])
+    return out
 
 
 def synthetic_tile(num_nodes: int, seed: int = 0) -> tuple[GraphArrays, GraphArrays]:
@@ -80,8 +111,11 @@ def main() -> None:
     parser.add_argument("--golden", default=str(REPO.parent / "shared" / "golden" / "full_public.json"))
     parser.add_argument("--sizes", type=int, nargs="*", default=[1200, 3000])
     parser.add_argument("--baseline", default="a6318c9", help="git revision of the previous APLS")
+    parser.add_argument("--official-geotopo", default=None,
+                        help="module or .py file of the official GEO/TOPO Evaluator (times it too)")
     args = parser.parse_args()
     baseline = load_baseline(args.baseline)
+    official = load_official_geotopo(args.official_geotopo) if args.official_geotopo else None
 
     rows = []
     if Path(args.golden).is_file():
@@ -112,6 +146,8 @@ def main() -> None:
               f"{1e3 * t_old:13.1f} {t_old / t_new:6.2f}")
     print(f"APLS over all cases: {total_new:.2f} s (baseline {args.baseline}: {total_old:.2f} s, "
           f"ratio {total_old / total_new:.2f})")
+    if official is not None:
+        compare_geotopo(rows, official)
     print("peak traced memory of APLS (tracemalloc):")
     for name, gt, pred in rows:
         if not name.startswith("synthetic"):
@@ -121,6 +157,33 @@ def main() -> None:
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         print(f"  {name}: {peak / 2**20:.1f} MiB")
+
+
+def compare_geotopo(rows, official) -> None:
+    """algt's GEO/TOPO against the official ``Evaluator`` on every case: times, speed-up, values."""
+    names = ("geo_precision", "geo_recall", "topo_precision", "topo_recall")
+    print(f"GEO/TOPO vs the official Evaluator ({official.__module__}):")
+    print(f"  {'case':28s} {'nodes':>11s} {'algt s':>8s} {'official s':>10s} {'speed-up':>8s}  values equal")
+    total_algt = total_official = 0.0
+    for name, gt, pred in rows:
+        t0 = time.perf_counter()
+        mine = geo_topo_metrics(gt, pred)
+        t_algt = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        try:
+            theirs = official(neighbour_dict(gt), neighbour_dict(pred)).topoMetric()
+        except Exception as exc:  # noqa: BLE001 -- the official evaluator reports 0 then
+            theirs = (0.0, 0.0, 0.0, 0.0)
+            print(f"  ({name}: the official code raised {type(exc).__name__}: {exc})")
+        t_official = time.perf_counter() - t0
+        equal = all((math.isnan(float(b)) and math.isnan(mine[k])) or abs(float(b) - mine[k]) <= 1e-9
+                    for k, b in zip(names, theirs))
+        total_algt += t_algt
+        total_official += t_official
+        print(f"  {name:28s} {gt.num_nodes:5d}/{pred.num_nodes:5d} {t_algt:8.2f} {t_official:10.2f} "
+              f"{t_official / t_algt:8.1f}  {equal}")
+    print(f"  all cases: algt {total_algt:.1f} s, official {total_official:.1f} s, "
+          f"speed-up {total_official / total_algt:.1f}")
 
 
 if __name__ == "__main__":
