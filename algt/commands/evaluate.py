@@ -100,7 +100,8 @@ def run(args) -> int:
     if n_sensitive and args.task != "planning":
         console.print(f"note: {n_sensitive} sample(s) have geometrically identical edges: the official "
                       "evaluator's APLS depends on its random edge order there and can differ between its "
-                      "runs (listed under apls_order_sensitive in --json)")
+                      "runs (listed under apls_order_sensitive in --json, with its possible values "
+                      "under apls_possible)")
     if args.json:
         text = json.dumps(result.to_json(), indent=1, allow_nan=False)
         atomic_write(args.json, text)

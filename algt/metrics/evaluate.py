@@ -11,7 +11,7 @@ import numpy as np
 
 from ._arrays import GraphArrays, graph_arrays
 from .core import METRIC_NAMES, degenerate_reason, evaluate_arrays
-from .apls import order_sensitive
+from .apls import TooManyOrders, apls_values, order_sensitive
 from .full import FULL_METRIC_NAMES, evaluate_full_arrays, prepare_full_lgp
 from .planning import PLANNING_METRIC_NAMES, planning_metrics, tile_rng
 from .pooling import nan_counts, pool_cities, pool_samples
@@ -39,6 +39,9 @@ class SubmissionResult:
     # city -> [sample ids] whose official APLS depends on the reference's random edge order
     # (geometrically identical edges, see algt.metrics.apls): it may differ from run to run there
     apls_order_sensitive: dict = field(default_factory=dict)
+    # city -> sample_id -> every APLS value the official evaluator can give there (sorted), for
+    # the order-sensitive samples small enough to enumerate (see algt.metrics.apls.apls_values)
+    apls_possible: dict = field(default_factory=dict)
 
     @property
     def counts(self) -> dict:
@@ -61,7 +64,7 @@ class SubmissionResult:
             "per_sample": self.per_sample, "per_city": self.per_city, "overall": self.overall,
             "nan_counts": self.nan_counts, "missing": self.missing, "failures": self.failures,
             "extra": self.extra, "empty_gt": self.empty_gt, "counts": self.counts, "warnings": self.warnings,
-            "apls_order_sensitive": self.apls_order_sensitive,
+            "apls_order_sensitive": self.apls_order_sensitive, "apls_possible": self.apls_possible,
         })
 
 
@@ -88,9 +91,28 @@ def _prepare(gt_graph, pred_graph, where: str, task: str):
 _UNUSABLE_PLANNING = "scored as an empty graph (MMD = MED = 5000 px, SR 0)"
 
 
+#: Order-sensitive samples are enumerated (:func:`apls_values`) up to this many nodes per graph
+#: and this many initial edge orders per direction; larger ones are only listed.
+_APLS_VALUES_MAX_NODES = 2000
+_APLS_VALUES_MAX_ORDERS = 64
+
+
+def _apls_possible(gt: GraphArrays, pred: GraphArrays, search: str):
+    """False where the official APLS is deterministic here, else the list of its possible values
+    (empty where too large to enumerate)."""
+    if not order_sensitive(gt, pred):
+        return False
+    if max(gt.num_nodes, pred.num_nodes) > _APLS_VALUES_MAX_NODES:
+        return []
+    try:
+        return apls_values(gt, pred, search=search, max_orders=_APLS_VALUES_MAX_ORDERS)
+    except TooManyOrders:
+        return []
+
+
 def _score(gt_graph, pred_graph, where: str, task: str = "successor", sample_id: str = "",
            apls_search: str = "reference", planning_seed: int = 0):
-    """``(metrics, reason, apls_order_sensitive)`` of one sample; ``reason`` says why it is
+    """``(metrics, reason, apls_possible)`` of one sample (:func:`_apls_possible`); ``reason`` says why it is
     listed under failures."""
     gt, pred, reason = _prepare(gt_graph, pred_graph, where, task)
     if gt is None:
@@ -106,9 +128,10 @@ def _score(gt_graph, pred_graph, where: str, task: str = "successor", sample_id:
     try:
         if task == "full":
             metrics = evaluate_full_arrays(gt, pred, sample_id, apls_search=apls_search)
-            return metrics, degenerate_reason(pred), order_sensitive(*prepare_full_lgp(gt, pred, sample_id))
+            return metrics, degenerate_reason(pred), _apls_possible(*prepare_full_lgp(gt, pred, sample_id),
+                                                                    apls_search)
         return (evaluate_arrays(gt, pred, apls_search=apls_search), degenerate_reason(pred),
-                order_sensitive(gt, pred))
+                _apls_possible(gt, pred, apls_search))
     except Exception as exc:  # noqa: BLE001 -- one sample never takes the run down
         return ({m: 0.0 for m in TASKS[task]},
                 f"prediction {where} could not be scored, scored 0 ({type(exc).__name__}: {exc})", False)
@@ -237,8 +260,10 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
         (city, sample_id), (metrics, reason, sensitive) = item
         result.per_sample[city][sample_id] = metrics
         reasons[city, sample_id] = reason
-        if sensitive:
+        if sensitive is not False:  # False, or the possible official APLS values
             result.apls_order_sensitive.setdefault(city, []).append(sample_id)
+            if sensitive:
+                result.apls_possible.setdefault(city, {})[sample_id] = list(sensitive)
         if progress:
             progress(1)
 
@@ -283,6 +308,9 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
     for city, ids in result.apls_order_sensitive.items():  # annotation order, whatever the workers did
         order = {sid: k for k, sid in enumerate(gt_results[city][split])}
         ids.sort(key=order.__getitem__)
+        if city in result.apls_possible:
+            result.apls_possible[city] = {sid: result.apls_possible[city][sid] for sid in ids
+                                          if sid in result.apls_possible[city]}
     for city, sample_id in keys:  # in annotation order, whatever order the workers finished in
         if reasons[city, sample_id]:
             result.failures.setdefault(city, {})[sample_id] = reasons[city, sample_id]

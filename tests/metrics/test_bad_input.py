@@ -120,7 +120,7 @@ def test_cli_json(tmp_path, capsys):
     assert rc == 0
     data = json.loads(out.read_text())
     assert set(data) == {"per_sample", "per_city", "overall", "nan_counts", "missing", "failures", "extra",
-                         "empty_gt", "counts", "warnings", "apls_order_sensitive"}
+                         "empty_gt", "counts", "warnings", "apls_order_sensitive", "apls_possible"}
     assert data["counts"] == {"missing": 1, "failures": 2, "extra": 0, "empty_gt": 0} and data["warnings"] == []
     assert data["per_sample"]["austin"]["a"]["apls"] == 1.0
     assert data["per_sample"]["austin"]["a"]["sda@20"] is None  # NaN -> null

@@ -224,3 +224,8 @@ def test_submission_lists_order_sensitive_samples(golden_submission):
     sid = next(c["sample_id"] for c in cases if c["id"] == "full-06-bidirectional")
     assert result.apls_order_sensitive == {"paloalto": [sid]}
     assert result.to_json()["apls_order_sensitive"] == {"paloalto": [sid]}
+    # the official evaluator's possible values there, the golden one among them
+    possible = result.to_json()["apls_possible"]["paloalto"][sid]
+    golden = next(c["metrics"]["apls"] for c in cases if c["id"] == "full-06-bidirectional")
+    assert len(possible) == 2 and min(abs(v - golden) for v in possible) <= 1e-9
+    assert result.per_sample["paloalto"][sid]["apls"] in possible
