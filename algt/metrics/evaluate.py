@@ -93,8 +93,8 @@ _UNUSABLE_PLANNING = "scored as an empty graph (MMD = MED = 5000 px, SR 0)"
 
 #: Order-sensitive samples are enumerated (:func:`apls_values`) up to this many nodes per graph
 #: and this many initial edge orders per direction; larger ones are only listed.
-_APLS_VALUES_MAX_NODES = 2000
-_APLS_VALUES_MAX_ORDERS = 64
+_APLS_VALUES_MAX_NODES = 1000
+_APLS_VALUES_MAX_ORDERS = 32
 
 
 def _apls_possible(gt: GraphArrays, pred: GraphArrays, search: str):
