@@ -1,4 +1,4 @@
-# algt demo --quick: the demo configuration for a ~3.5 minute first look (weaker by design).
+# algt demo --quick: the demo configuration for a ~4 minute first look (weaker by design).
 base: demo.yaml
 # learned queries, as the method: the anchor queries of demo.yaml pay off only after ~2000 steps
 # (600 steps with anchors: APLS 0.218 on the quick eval split, measured 2026-12-16)

@@ -1,4 +1,4 @@
-# The demo (algt demo): about 18 minutes on a 2-core CPU (data included) on the synthetic dataset.
+# The demo (algt demo): about 17 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
 # tokens), a (n_enc, n_dec, c, n_Q) = (2, 2, 128, 20) path predictor with DETR's auxiliary losses
@@ -6,7 +6,7 @@
 # ego to a point on the ROI border, and the matching follows the anchors, so the existence head gets
 # a stable target; README "Learning"), polyline-20, one path stage (the stacked PSPNet regressor costs ~3x per step on a CPU and did
 # not learn faster at this scale). Items are made in the model's view and cached in memory, and
-# the weights are channels-last: ~3 steps/s of batch 8 on 2 cores (measured 2026-12-16).
+# the weights are channels-last: ~3.8 steps/s of batch 8 on 2 cores with the fused AdamW (measured 2026-12-16).
 #   algt demo                                     (generates data/, trains, predicts, reports)
 #   algt train --config configs/demo.yaml data.train_dir=DIR data.val_dir=DIR --out runs/x
 model:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import networkx as nx
 import numpy as np
+import pytest
 
 from algt.data.extract import draw_graph_mask, sdf_from_graph
 from algt.data.sample import Sample, write_sample
@@ -70,3 +71,15 @@ def write_samples(root, n: int, city: str = "austin") -> list[str]:
         write_sample(root, make_sample(sid, i))
         ids.append(sid)
     return ids
+
+
+def sample_dir_fixture(n: int):
+    """A module-scoped fixture: a directory of ``n`` samples from :func:`write_samples`."""
+
+    @pytest.fixture(scope="module")
+    def fixture(tmp_path_factory):
+        root = tmp_path_factory.mktemp("samples")
+        write_samples(root, n)
+        return root
+
+    return fixture

@@ -13,17 +13,13 @@ from algt.config import load_config
 from algt.engine import NonFiniteLossError, build_scheduler, evaluate, stage_at
 from algt.training import fit
 from algt.graph.representation import Representation
-from helpers_engine import TINY_MODEL, write_samples
+from helpers_engine import TINY_MODEL, sample_dir_fixture, write_samples
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((REPO / "configs").rglob("*.yaml"))
 
 
-@pytest.fixture(scope="module")
-def sample_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("samples")
-    write_samples(root, 4)
-    return root
+sample_dir = sample_dir_fixture(4)
 
 
 def tiny_cfg(sample_dir, *extra):

@@ -11,14 +11,10 @@ from algt.checkpoint import load_checkpoint
 from algt.cli import main
 from algt.config import load_config
 from algt.training import fit
-from helpers_engine import TINY_MODEL, write_samples
+from helpers_engine import TINY_MODEL, sample_dir_fixture, write_samples
 
 
-@pytest.fixture(scope="module")
-def sample_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("samples")
-    write_samples(root, 2)
-    return root
+sample_dir = sample_dir_fixture(2)
 
 
 def tiny_cfg(sample_dir, *extra):

@@ -9,17 +9,13 @@ import torch
 
 from algt.checkpoint import load_checkpoint
 from algt.cli import main
-from helpers_engine import TINY_MODEL, write_samples
+from helpers_engine import TINY_MODEL, sample_dir_fixture
 
 TINY_RUN = TINY_MODEL + ["data.augment.enabled=false", "train.ckpt_every=0", "train.warmup_steps=1", "train.log_every=1",
                          "train.lr=3e-3", "train.backbone_lr=3e-3"]
 
 
-@pytest.fixture(scope="module")
-def samples(tmp_path_factory):
-    root = tmp_path_factory.mktemp("samples")
-    write_samples(root, 3)
-    return root
+samples = sample_dir_fixture(3)
 
 
 def _train(out, *overrides):
