@@ -182,6 +182,8 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
         check_resume(resumed["config"], cfg, str(resume), allow_config_change)
     torch.set_num_threads(int(tcfg["threads"]) or dist_utils.default_threads())
     device = dist_utils.init_distributed(tcfg["device"])
+    if tcfg["amp"] == "fp16" and device.type != "cuda":  # before anything is written
+        raise ValueError("train.amp=fp16 needs a CUDA device; use train.amp=bf16 on CPU")
     rank, world = dist_utils.rank(), dist_utils.world_size()
     main = rank == 0
     if main:

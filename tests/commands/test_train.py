@@ -97,3 +97,4 @@ def test_bf16_autocast_on_the_cpu(samples, tmp_path, capsys):
     # fp16 needs CUDA: refused with a message naming the option
     assert _train(tmp_path / "fp16", *common, "train.amp=fp16") == 2
     assert "train.amp=fp16 needs a CUDA device; use train.amp=bf16 on CPU" in capsys.readouterr().err
+    assert not (tmp_path / "fp16").exists()  # refused before the run directory is made
