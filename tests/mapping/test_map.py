@@ -210,7 +210,7 @@ def test_geotiff_georeference_resolution_and_geojson(tmp_path):
 
 
 def test_geotiff_units_and_refusals(tmp_path):
-    from affine import Affine
+    from rasterio.transform import Affine
     from rasterio.transform import from_origin
 
     feet = tmp_path / "feet.tif"  # NAD83 / Pennsylvania South (US survey feet), 1 ft pixels
