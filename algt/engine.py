@@ -59,7 +59,7 @@ def build_optimizer(model: torch.nn.Module, cfg_train: Mapping) -> torch.optim.A
     groups = [{"params": fresh, "lr": cfg_train["lr"]}]
     if pretrained:
         groups.append({"params": pretrained, "lr": cfg_train["backbone_lr"]})
-    # fused: one kernel over all tensors instead of ~10 small ops per tensor (3-4x faster steps of the
+    # fused: one kernel over all tensors instead of ~10 small ops per tensor (2.5x faster steps of the
     # optimizer on a CPU, measured with bench/optimizer_step.py)
     return torch.optim.AdamW(groups, lr=cfg_train["lr"], weight_decay=cfg_train["weight_decay"], fused=True)
 
