@@ -127,7 +127,7 @@ _RANGES = {
     "model.feature_size": (1, None, True), "model.fusion_dim": (1, None, True),
     "loss.alpha": _NON_NEGATIVE, "loss.beta": _NON_NEGATIVE, "loss.mask_weight": _NON_NEGATIVE,
     "loss.match_alpha": _NON_NEGATIVE, "loss.match_beta": _NON_NEGATIVE, "loss.match_anchor": _NON_NEGATIVE,
-    "loss.noobject_weight": _POSITIVE,
+    "loss.noobject_weight": _POSITIVE, "loss.ignore_radius": _NON_NEGATIVE,
     "postprocess.p_min": _UNIT, "postprocess.d_max": _POSITIVE, "postprocess.curve_samples": (2, None, True),
     "data.val_samples": _NON_NEGATIVE, "data.batch_size": (1, None, True), "data.num_workers": _NON_NEGATIVE,
     "data.augment.brightness": _NON_NEGATIVE, "data.augment.contrast": _NON_NEGATIVE,

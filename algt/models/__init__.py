@@ -53,7 +53,9 @@ the matching cost (models with ``anchors`` only): the assignment then follows th
 ``noobject_weight`` (1.0: the method) weighs the unmatched queries in the existence BCE (DETR's
 ``eos_coef``). ``points_loss`` mse (the method) | l1 (DETR's box loss): the matched control points'
 error; the MSE of [0, 1] points shrinks quadratically near the target, so a few-pixel error has
-almost no gradient left (the L1 keeps a constant pull).
+almost no gradient left (the L1 keeps a constant pull). ``ignore_radius`` (ROI px, 0: off, the
+method) leaves out of the existence BCE every unmatched query whose control points all lie within
+that radius of one GT path's (a near-duplicate the aggregation merges): neither target fits it.
 
 ``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
 (``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier),
@@ -109,7 +111,8 @@ MODEL_DEFAULTS = {
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
-                 "match_anchor": 0.0, "noobject_weight": 1.0, "points_loss": "mse"}
+                 "match_anchor": 0.0, "noobject_weight": 1.0, "points_loss": "mse",
+                 "ignore_radius": 0.0}
 
 POSTPROCESS_DEFAULTS = {"p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX, "curve_samples": 20, "aggregation": "nearest"}
 

@@ -7,7 +7,10 @@ Terms (each a scalar tensor; a term whose weight is 0 is not computed and not re
   0 when the batch has no GT path.
 - ``loss_exist``: BCE-with-logits on existence over all B*Q queries, target 1 for matched ones;
   unmatched queries weigh ``noobject_weight`` (DETR's ``eos_coef``; 1 = the method's plain mean),
-  normalised by the sum of the weights.
+  normalised by the sum of the weights. With ``ignore_radius`` r > 0 (normalised ROI units), an
+  unmatched query whose path lies within r of some GT path of its image at every control point
+  (max over the points of the point-to-point distance) weighs 0: a near-duplicate of a true path,
+  which the aggregation merges into it, is neither a positive nor a negative.
 - ``loss_context_mask`` / ``loss_ego_mask``: BCE-with-logits of the mask logits (B, 1, s, s)
   against ``sdf_context`` / ``sdf_ego_context`` (H, W) in [0, 1], resized to s x s (bilinear,
   antialiased); only when the outputs contain the mask and every target contains its SDF.
@@ -25,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from algt.graph import ROI_SIZE
 from algt.models.matcher import HungarianMatcher
 
 __all__ = ["SetCriterion", "build"]
@@ -34,8 +38,11 @@ _MASKS = (("context_mask", "sdf_context"), ("ego_mask", "sdf_ego_context"))
 
 class SetCriterion(nn.Module):
     def __init__(self, matcher: HungarianMatcher, alpha: float = 1.0, beta: float = 1.0, mask_weight: float = 1.0,
-                 noobject_weight: float = 1.0, points_loss: str = "mse"):
+                 noobject_weight: float = 1.0, points_loss: str = "mse", ignore_radius: float = 0.0):
         super().__init__()
+        if ignore_radius < 0:
+            raise ValueError(f"ignore_radius must be >= 0, got {ignore_radius!r}")
+        self.ignore_radius = ignore_radius
         if points_loss not in ("mse", "l1"):
             raise ValueError(f"points_loss must be mse or l1, got {points_loss!r}")
         self.points_loss = F.mse_loss if points_loss == "mse" else F.l1_loss
@@ -110,13 +117,26 @@ class SetCriterion(nn.Module):
         if self.beta:
             exist = torch.zeros_like(logits, dtype=torch.float32)
             exist[batch_idx, query_idx] = 1.0
-            if self.noobject_weight == 1.0:
+            if self.noobject_weight == 1.0 and not self.ignore_radius:
                 losses["loss_exist"] = F.binary_cross_entropy_with_logits(logits.float(), exist)
             else:
                 weight = exist + (1.0 - exist) * self.noobject_weight
+                if self.ignore_radius:
+                    weight[self._near_duplicates(points.detach(), targets, exist)] = 0.0
                 bce = F.binary_cross_entropy_with_logits(logits.float(), exist, reduction="none")
                 losses["loss_exist"] = (weight * bce).sum() / weight.sum()
         return losses
+
+    def _near_duplicates(self, points: torch.Tensor, targets: list[dict], exist: torch.Tensor) -> torch.Tensor:
+        """(B, Q) bool: unmatched queries (``exist`` 0) whose control points (B, Q, n_cp, 2) all lie
+        within ``ignore_radius`` of the same GT path's control points (point by point)."""
+        near = torch.zeros_like(exist, dtype=torch.bool)
+        for b, target in enumerate(targets):
+            gt = target["points"].to(points)
+            if len(gt):
+                worst = torch.linalg.vector_norm(points[b][:, None] - gt[None], dim=-1).amax(-1)  # (Q, K)
+                near[b] = worst.amin(-1) <= self.ignore_radius
+        return near & (exist == 0)
 
     @staticmethod
     def _mask_loss(logits: torch.Tensor, sdfs: list[torch.Tensor]) -> torch.Tensor:
@@ -134,4 +154,5 @@ def build(cfg: dict) -> SetCriterion:
 
     return SetCriterion(matcher.build(cfg), alpha=cfg["alpha"], beta=cfg["beta"], mask_weight=cfg["mask_weight"],
                         noobject_weight=float(cfg.get("noobject_weight", 1.0)),
-                        points_loss=cfg.get("points_loss", "mse"))
+                        points_loss=cfg.get("points_loss", "mse"),
+                        ignore_radius=float(cfg.get("ignore_radius", 0.0)) / ROI_SIZE)

@@ -151,3 +151,27 @@ def test_loss_points_l1_is_the_mean_absolute_error_by_hand():
     assert losses["loss_points"].item() == pytest.approx((0.05 + 0.1 + 0.0 + 0.1) / 4, rel=1e-6)
     with pytest.raises(ValueError, match="points_loss"):
         build_criterion({"points_loss": "huber"})
+
+
+def test_ignore_radius_drops_near_duplicates_of_a_gt_path_from_the_existence_bce():
+    # one GT path along x = 0.5; query 0 lies on it (matched), query 1 is 4 px off at every point
+    # (a near-duplicate), query 2 is 4 px off except one point 20 px off, query 3 is far away
+    ys = torch.linspace(0.9, 0.1, 5)
+    gt = torch.stack([torch.full_like(ys, 0.5), ys], -1)[None]  # (1, 5, 2)
+    px = 1.0 / 256
+    far_point = gt[0].clone()
+    far_point[:, 0] += 4 * px
+    far_point[2, 0] += 16 * px
+    points = torch.stack([gt[0], gt[0] + torch.tensor([4 * px, 0.0]), far_point, gt[0] * 0 + 0.05])[None]
+    out = {"pred_logits": torch.tensor([[2.0, 1.0, 0.5, -1.0]]), "pred_points": points}
+    bce = F.binary_cross_entropy_with_logits(out["pred_logits"][0], torch.tensor([1.0, 0.0, 0.0, 0.0]),
+                                             reduction="none")
+    cfg = {"alpha": 1.0, "beta": 1.0, "mask_weight": 0}
+    plain = build_criterion(cfg)(out, [{"points": gt}])["loss_exist"]
+    ignoring = build_criterion({**cfg, "ignore_radius": 6.0})(out, [{"points": gt}])["loss_exist"]
+    assert plain.item() == pytest.approx(bce.mean().item(), rel=1e-6)
+    assert ignoring.item() == pytest.approx((bce[0] + bce[2] + bce[3]).item() / 3, rel=1e-6)  # query 1 left out
+    wide = build_criterion({**cfg, "ignore_radius": 21.0})(out, [{"points": gt}])["loss_exist"]
+    assert wide.item() == pytest.approx((bce[0] + bce[3]).item() / 2, rel=1e-6)
+    with pytest.raises(ValueError, match="ignore_radius"):
+        SetCriterion(HungarianMatcher(1.0, 1.0), ignore_radius=-1.0)
