@@ -121,7 +121,7 @@ _POSITIVE, _NON_NEGATIVE, _UNIT = (0, None, False), (0, None, True), (0, 1, True
 _RANGES = {
     "seed": _NON_NEGATIVE,
     "model.hidden_dim": (1, None, True), "model.enc_layers": _NON_NEGATIVE, "model.dec_layers": (1, None, True),
-    "model.num_queries": (1, None, True), "model.nheads": (1, None, True),
+    "model.num_queries": (1, None, True), "model.query_groups": (1, None, True), "model.nheads": (1, None, True),
     "model.dim_feedforward": (1, None, True), "model.dropout": (0, 0.999999, True),
     "model.points": (2, None, True), "model.input_crop": (1, 512, True), "model.input_size": (1, None, True),
     "model.feature_size": (1, None, True), "model.fusion_dim": (1, None, True),

@@ -40,6 +40,9 @@ anchors             none             end-point anchors per query (``algt.models.
 exist_features      query            what the existence head reads: query (the method: the
                                      decoder output) | path (plus the projected backbone features
                                      sampled along the query's predicted path, mean over its points)
+query_groups        1                Group DETR: G sets of n_Q queries trained side by side (one-to-
+                                     one matching within each, self-attention within each); only
+                                     group 0 is decoded at inference (1: the method)
 =================== ================ ===========================================================
 
 ``loss:`` section (``LOSS_DEFAULTS``): ``alpha`` 5.0 (control-point L1 in the matching cost,
@@ -108,6 +111,7 @@ MODEL_DEFAULTS = {
     "aux_loss": False,
     "anchors": "none",
     "exist_features": "query",
+    "query_groups": 1,
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
@@ -147,7 +151,7 @@ def build_model(cfg: dict | None = None):
                 num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
                 input_size=cfg["input_size"], feature_size=cfg["feature_size"], input_crop=cfg["input_crop"],
                 aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]),
-                exist_features=cfg["exist_features"])
+                exist_features=cfg["exist_features"], query_groups=cfg["query_groups"])
 
 
 def build_criterion(cfg: dict | None = None):

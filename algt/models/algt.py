@@ -14,6 +14,11 @@ with the same view). ImageNet-normalised inside. Returns
   (Q, 2), each query's anchor in normalised ROI coordinates (the matcher's anchor cost reads it),
 - with ``aux_loss``: ``aux_outputs``, a list (one per decoder layer but the last) of dicts with
   that layer's ``pred_logits`` and ``pred_points`` (DETR's auxiliary decoding losses).
+
+With ``query_groups`` G > 1 (Group DETR) the model trains G independent sets of Q queries (each
+with the same anchors, its own embeddings, self-attention only within its group) and, in training
+mode only, returns all of them: ``pred_logits`` (B, G*Q), ``pred_points`` (B, G*Q, n_cp, 2) and
+``query_groups`` G; the criterion matches each group on its own. Inference decodes group 0 alone.
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ class ALGT(nn.Module):
     def __init__(self, backbone: Backbone, transformer: Transformer, position_encoding: PositionEncodingSine,
                  num_queries: int = 10, num_control_points: int = 20, input_size: int | None = None,
                  feature_size: int | None = None, input_crop: int | None = None, aux_loss: bool = False,
-                 anchors: torch.Tensor | None = None, exist_features: str = "query"):
+                 anchors: torch.Tensor | None = None, exist_features: str = "query", query_groups: int = 1):
         super().__init__()
         dim = transformer.decoder_norm.normalized_shape[0]
         self.backbone = backbone
@@ -54,7 +59,10 @@ class ALGT(nn.Module):
         self.feature_size = feature_size
         self.num_control_points = num_control_points
         self.input_proj = nn.Conv2d(backbone.num_channels, dim, kernel_size=1)
-        self.query_embed = nn.Embedding(num_queries, dim)
+        if query_groups < 1:
+            raise ValueError(f"query_groups must be >= 1, got {query_groups!r}")
+        self.num_queries, self.query_groups = num_queries, query_groups
+        self.query_embed = nn.Embedding(num_queries * query_groups, dim)  # group g: rows g*Q .. (g+1)*Q-1
         if exist_features not in ("query", "path"):
             raise ValueError(f"exist_features must be query or path, got {exist_features!r}")
         self.exist_from_path = exist_features == "path"
@@ -96,23 +104,31 @@ class ALGT(nn.Module):
         src = self.input_proj(features)  # (B, c, h, w)
         pos = self.position_encoding(src)
         batch = src.shape[0]
-        queries = self.query_embed.weight
+        groups = self.query_groups if self.training else 1
+        queries = self.query_embed.weight[: groups * self.num_queries]
         if self.has_anchors:
-            queries = queries + self.anchor_embed(encode_points(self.anchors, queries.shape[-1]).to(queries))
+            anchor_codes = self.anchor_embed(encode_points(self.anchors, queries.shape[-1]).to(queries))
+            queries = queries + anchor_codes.repeat(groups, 1)
         queries = queries.unsqueeze(0).expand(batch, -1, -1)
-        # (n_dec, B, Q, c) with aux (every decoder layer), else (1, B, Q, c); the heads are shared
+        query_mask = None
+        if groups > 1:  # block-diagonal: a query attends to its own group only
+            group_of = torch.arange(groups * self.num_queries, device=queries.device) // self.num_queries
+            query_mask = group_of[:, None] != group_of[None, :]
+        # (n_dec, B, G*Q, c) with aux (every decoder layer), else (1, B, G*Q, c); the heads are shared
         aux = self.aux_loss and self.training  # inference decodes the last layer only
         hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries,
-                              all_layers=aux)
+                              all_layers=aux, query_mask=query_mask)
         points = self.points_head(hs).view(*hs.shape[:-1], self.num_control_points, 2)
         if self.has_anchors:
-            points = points + self.reference_logits.to(points)
+            points = points + self.reference_logits.to(points).repeat(groups, 1, 1)
         points = points.sigmoid()
         if self.exist_from_path:
             hs = torch.cat([hs, self._path_features(src, points.detach())], dim=-1)
         logits = self.exist_head(hs).squeeze(-1)
         out["pred_logits"], out["pred_points"] = logits[-1], points[-1]
-        extra = {"anchor_points": self.anchors} if self.has_anchors else {}
+        extra = {"anchor_points": self.anchors.repeat(groups, 1)} if self.has_anchors else {}
+        if groups > 1:
+            extra["query_groups"] = groups
         out.update(extra)
         if aux:
             out["aux_outputs"] = [{"pred_logits": a, "pred_points": b, **extra}

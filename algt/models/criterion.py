@@ -17,7 +17,9 @@ Terms (each a scalar tensor; a term whose weight is 0 is not computed and not re
 
 ``loss = alpha * loss_points + beta * loss_exist + mask_weight * (loss_context_mask + loss_ego_mask)``,
 plus, when the outputs hold ``aux_outputs`` (the earlier decoder layers), ``alpha * loss_points_i +
-beta * loss_exist_i`` for each of them, each layer matched on its own (as DETR).
+beta * loss_exist_i`` for each of them, each layer matched on its own (as DETR). With
+``query_groups`` G in the outputs (Group DETR), each group of Q queries is matched on its own and
+each path term is the mean of the G groups' terms.
 """
 
 from __future__ import annotations
@@ -59,11 +61,17 @@ class SetCriterion(nn.Module):
         path_weights = {"loss_points": self.alpha, "loss_exist": self.beta}
         if "pred_logits" in outputs and (self.alpha or self.beta):
             layers = [("", outputs)] + [(f"_{i}", aux) for i, aux in enumerate(outputs.get("aux_outputs") or [])]
-            matches = []  # per layer, the matcher's indices
+            groups = int(outputs.get("query_groups", 1))
+            matches = []  # per layer, the matcher's indices (of query group 0)
             for suffix, layer in layers:
-                matches.append(self.matcher(layer, targets))
-                for name, value in self._path_losses(layer, targets, matches[-1]).items():
-                    losses[name + suffix], weights[name + suffix] = value, path_weights[name]
+                for g, group in enumerate(_split_groups(layer, groups)):
+                    indices = self.matcher(group, targets)
+                    if g == 0:
+                        matches.append(indices)
+                    for name, value in self._path_losses(group, targets, indices).items():
+                        value = value / groups  # the mean over the groups
+                        losses[name + suffix] = value if g == 0 else losses[name + suffix] + value
+                        weights[name + suffix] = path_weights[name]
         if self.mask_weight:
             for key, target_key in _MASKS:
                 if key in outputs and targets and all(target_key in t for t in targets):
@@ -90,7 +98,7 @@ class SetCriterion(nn.Module):
         ``match_agree``: share of GT paths matched to the same query by the last decoder layer and
         by the one before it (only with aux outputs): low values mean the assignment is unstable.
         """
-        logits = outputs["pred_logits"]
+        logits = _split_groups(outputs, int(outputs.get("query_groups", 1)))[0]["pred_logits"]
         positives = sum(len(q) for q, _ in matches[0])
         p = positives / max(logits.numel(), 1)
         prior = 0.0 if p in (0.0, 1.0) else -(p * math.log(p) + (1 - p) * math.log(1 - p))
@@ -145,6 +153,19 @@ class SetCriterion(nn.Module):
             target = F.interpolate(target, size=logits.shape[-2:], mode="bilinear", align_corners=False,
                                    antialias=True).clamp_(0.0, 1.0)
         return F.binary_cross_entropy_with_logits(logits.float(), target)
+
+
+def _split_groups(outputs: dict, groups: int) -> list[dict]:
+    """A layer's outputs over G*Q queries -> G dicts over Q queries each (Group DETR)."""
+    if groups == 1:
+        return [outputs]
+    size = outputs["pred_logits"].shape[1] // groups
+    keys = [k for k in ("pred_logits", "pred_points") if k in outputs]
+    split = [{k: outputs[k][:, g * size:(g + 1) * size] for k in keys} for g in range(groups)]
+    if "anchor_points" in outputs:
+        for g, group in enumerate(split):
+            group["anchor_points"] = outputs["anchor_points"][g * size:(g + 1) * size]
+    return split
 
 
 def build(cfg: dict) -> SetCriterion:

@@ -31,8 +31,9 @@ class EncoderLayer(nn.TransformerEncoderLayer):
 
 
 class DecoderLayer(nn.TransformerDecoderLayer):
-    def forward(self, tgt: torch.Tensor, memory: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        tgt = self.norm1(tgt + self.dropout1(self.self_attn(tgt, tgt, tgt, need_weights=False)[0]))
+    def forward(self, tgt: torch.Tensor, memory: torch.Tensor, pos: torch.Tensor,  # type: ignore[override]
+                self_mask: torch.Tensor | None = None) -> torch.Tensor:
+        tgt = self.norm1(tgt + self.dropout1(self.self_attn(tgt, tgt, tgt, attn_mask=self_mask, need_weights=False)[0]))
         attended = self.multihead_attn(tgt, memory + pos, memory, need_weights=False)[0]
         tgt = self.norm2(tgt + self.dropout2(attended))
         return self.norm3(tgt + self.dropout3(_feed_forward(self, tgt)))
@@ -41,7 +42,8 @@ class DecoderLayer(nn.TransformerDecoderLayer):
 class Transformer(nn.Module):
     """src (B, N, c) tokens, pos (B or 1, N, c), queries (B, Q, c) -> decoder output (1, B, Q, c),
     or with ``all_layers`` every decoder layer's output (n_dec, B, Q, c), each through the final
-    LayerNorm (DETR's auxiliary losses)."""
+    LayerNorm (DETR's auxiliary losses). ``query_mask`` (Q, Q) bool, True = may not attend: limits
+    the decoder's self-attention (query groups, :class:`algt.models.algt.ALGT`)."""
 
     def __init__(self, dim: int = 128, nheads: int = 8, enc_layers: int = 4, dec_layers: int = 4,
                  dim_feedforward: int = 1024, dropout: float = 0.1):
@@ -55,13 +57,13 @@ class Transformer(nn.Module):
                 nn.init.xavier_uniform_(p)
 
     def forward(self, src: torch.Tensor, pos: torch.Tensor, queries: torch.Tensor,
-                all_layers: bool = False) -> torch.Tensor:
+                all_layers: bool = False, query_mask: torch.Tensor | None = None) -> torch.Tensor:
         memory = src
         for layer in self.encoder:
             memory = layer(memory, pos)
         out, outputs = queries, []
         for layer in self.decoder:
-            out = layer(out, memory, pos)
+            out = layer(out, memory, pos, query_mask)
             if all_layers:
                 outputs.append(self.decoder_norm(out))
         return torch.stack(outputs) if all_layers else self.decoder_norm(out)[None]

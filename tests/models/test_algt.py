@@ -210,3 +210,51 @@ def test_path_existence_features_read_the_features_under_the_predicted_path():
     assert not torch.allclose(path[0, 0, 0], path[0, 0, -1])  # different paths, different features
     with pytest.raises(ValueError, match="exist_features"):
         build_model({**cfg, "exist_features": "image"})
+
+
+def test_query_groups_train_independent_sets_and_decode_group_0():
+    # the comparisons run in train mode (the regressor's dropout reseeded before every forward)
+    cfg = {**TINY, "anchors": "border", "aux_loss": True, "dec_layers": 2}
+    torch.manual_seed(0)
+    grouped = build_model({**cfg, "query_groups": 3}).train()
+    single = build_model(cfg).train()
+    state = grouped.state_dict()
+    state["query_embed.weight"] = state["query_embed.weight"][:4]
+    single.load_state_dict(state)
+    images = torch.rand(2, 3, 128, 128)
+
+    def run(model):
+        torch.manual_seed(1)
+        return model(images)
+
+    out = run(grouped)
+    assert out["pred_logits"].shape == (2, 12) and out["pred_points"].shape == (2, 12, 20, 2)
+    assert out["query_groups"] == 3 and out["anchor_points"].shape == (12, 2)
+    assert out["aux_outputs"][0]["pred_logits"].shape == (2, 12)
+    # group 0 is exactly the single-group model: the other groups are invisible to it (masked self-attention)
+    alone = run(single)
+    torch.testing.assert_close(out["pred_logits"][:, :4], alone["pred_logits"])
+    torch.testing.assert_close(out["pred_points"][:, :4], alone["pred_points"])
+    with torch.no_grad():
+        grouped.query_embed.weight[4:] += 5.0
+    moved = run(grouped)
+    torch.testing.assert_close(moved["pred_logits"][:, :4], out["pred_logits"][:, :4])
+    assert not torch.allclose(moved["pred_logits"][:, 4:], out["pred_logits"][:, 4:])
+    grouped.eval()
+    assert grouped(images)["pred_logits"].shape == (2, 4)  # inference: group 0 only
+    with pytest.raises(ValueError, match="query_groups"):
+        build_model({**cfg, "query_groups": 0})
+
+
+def test_query_group_losses_are_the_mean_of_each_group_matched_alone():
+    torch.manual_seed(0)
+    targets = [{"points": torch.rand(2, 5, 2)}, {"points": torch.rand(1, 5, 2)}]
+    groups = [{"pred_logits": torch.randn(2, 4), "pred_points": torch.rand(2, 4, 5, 2)} for _ in range(3)]
+    joined = {"pred_logits": torch.cat([g["pred_logits"] for g in groups], 1),
+              "pred_points": torch.cat([g["pred_points"] for g in groups], 1), "query_groups": 3}
+    criterion = build_criterion({"alpha": 2.0, "beta": 1.0, "mask_weight": 0})
+    each = [criterion(g, targets) for g in groups]
+    together = criterion(joined, targets)
+    for name in ("loss_points", "loss_exist", "loss"):
+        assert together[name].item() == pytest.approx(sum(e[name].item() for e in each) / 3, rel=1e-6)
+    assert together["exist_prior"].item() == pytest.approx(each[0]["exist_prior"].item(), rel=1e-6)
