@@ -40,6 +40,9 @@ anchors             none             end-point anchors per query (``algt.models.
 exist_features      query            what the existence head reads: query (the method: the
                                      decoder output) | path (plus the projected backbone features
                                      sampled along the query's predicted path, mean over its points)
+mask_head           False            a light dense head predicting the lane masks from the
+                                     encoder's output (``context_mask``/``ego_mask``, supervised
+                                     by ``loss.mask_weight``); backbones without the regressor
 query_groups        1                Group DETR: G sets of n_Q queries trained side by side (one-to-
                                      one matching within each, self-attention within each); only
                                      group 0 is decoded at inference (1: the method)
@@ -112,6 +115,7 @@ MODEL_DEFAULTS = {
     "anchors": "none",
     "exist_features": "query",
     "query_groups": 1,
+    "mask_head": False,
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
@@ -151,7 +155,8 @@ def build_model(cfg: dict | None = None):
                 num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
                 input_size=cfg["input_size"], feature_size=cfg["feature_size"], input_crop=cfg["input_crop"],
                 aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]),
-                exist_features=cfg["exist_features"], query_groups=cfg["query_groups"])
+                exist_features=cfg["exist_features"], query_groups=cfg["query_groups"],
+                mask_head=bool(cfg["mask_head"]))
 
 
 def build_criterion(cfg: dict | None = None):

@@ -15,6 +15,11 @@ with the same view). ImageNet-normalised inside. Returns
 - with ``aux_loss``: ``aux_outputs``, a list (one per decoder layer but the last) of dicts with
   that layer's ``pred_logits`` and ``pred_points`` (DETR's auxiliary decoding losses).
 
+With ``mask_head`` (a model without the regressor): ``context_mask`` and ``ego_mask`` logits
+(B, 1, 4h, 4w), h x w = the feature grid, predicted from the transformer encoder's output by a
+light dense head (:class:`MaskHead`), so that the criterion's mask terms supervise the features
+with the lane masks densely (the regressor's targets, at a quarter of the view's side for an 8x8 grid).
+
 With ``query_groups`` G > 1 (Group DETR) the model trains G independent sets of Q queries (each
 with the same anchors, its own embeddings, self-attention only within its group) and, in training
 mode only, returns all of them: ``pred_logits`` (B, G*Q), ``pred_points`` (B, G*Q, n_cp, 2) and
@@ -47,7 +52,8 @@ class ALGT(nn.Module):
     def __init__(self, backbone: Backbone, transformer: Transformer, position_encoding: PositionEncodingSine,
                  num_queries: int = 10, num_control_points: int = 20, input_size: int | None = None,
                  feature_size: int | None = None, input_crop: int | None = None, aux_loss: bool = False,
-                 anchors: torch.Tensor | None = None, exist_features: str = "query", query_groups: int = 1):
+                 anchors: torch.Tensor | None = None, exist_features: str = "query", query_groups: int = 1,
+                 mask_head: bool = False):
         super().__init__()
         dim = transformer.decoder_norm.normalized_shape[0]
         self.backbone = backbone
@@ -79,6 +85,9 @@ class ALGT(nn.Module):
             last = [m for m in self.points_head if isinstance(m, nn.Linear)][-1]
             nn.init.zeros_(last.weight)  # predictions start on the reference paths
             nn.init.zeros_(last.bias)
+        if mask_head and backbone.regressor is not None:
+            raise ValueError("model.mask_head is for backbones without the ego-lane regressor (which predicts the masks)")
+        self.mask_head = MaskHead(dim) if mask_head else None
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self._regressor_trainable = True
@@ -116,8 +125,11 @@ class ALGT(nn.Module):
             query_mask = group_of[:, None] != group_of[None, :]
         # (n_dec, B, G*Q, c) with aux (every decoder layer), else (1, B, G*Q, c); the heads are shared
         aux = self.aux_loss and self.training  # inference decodes the last layer only
-        hs = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries,
-                              all_layers=aux, query_mask=query_mask)
+        hs, memory = self.transformer(src.flatten(2).transpose(1, 2), pos.flatten(2).transpose(1, 2), queries,
+                                      all_layers=aux, query_mask=query_mask, return_memory=True)
+        if self.mask_head is not None:
+            grid = memory.transpose(1, 2).reshape(src.shape)  # (B, c, h, w)
+            out["context_mask"], out["ego_mask"] = self.mask_head(grid).split(1, dim=1)
         points = self.points_head(hs).view(*hs.shape[:-1], self.num_control_points, 2)
         if self.has_anchors:
             points = points + self.reference_logits.to(points).repeat(groups, 1, 1)
@@ -169,6 +181,19 @@ class ALGT(nn.Module):
         if self.has_regressor and not self._regressor_trainable:
             self.backbone.regressor.eval()
         return self
+
+
+class MaskHead(nn.Module):
+    """(B, c, h, w) features -> (B, 2, 4h, 4w) logits (context lanes, ego lanes): a 3x3 conv, ReLU,
+    and a 1x1 conv giving each cell its 4x4 block of pixels (pixel shuffle)."""
+
+    def __init__(self, dim: int, upscale: int = 4):
+        super().__init__()
+        self.body = nn.Sequential(nn.Conv2d(dim, dim, 3, padding=1), nn.ReLU(inplace=True),
+                                  nn.Conv2d(dim, 2 * upscale * upscale, 1), nn.PixelShuffle(upscale))
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return self.body(features)
 
 
 class PostProcess(nn.Module):

@@ -43,7 +43,8 @@ class Transformer(nn.Module):
     """src (B, N, c) tokens, pos (B or 1, N, c), queries (B, Q, c) -> decoder output (1, B, Q, c),
     or with ``all_layers`` every decoder layer's output (n_dec, B, Q, c), each through the final
     LayerNorm (DETR's auxiliary losses). ``query_mask`` (Q, Q) bool, True = may not attend: limits
-    the decoder's self-attention (query groups, :class:`algt.models.algt.ALGT`)."""
+    the decoder's self-attention (query groups, :class:`algt.models.algt.ALGT`). ``return_memory``:
+    ``(decoder output, encoder output (B, N, c))``."""
 
     def __init__(self, dim: int = 128, nheads: int = 8, enc_layers: int = 4, dec_layers: int = 4,
                  dim_feedforward: int = 1024, dropout: float = 0.1):
@@ -57,7 +58,8 @@ class Transformer(nn.Module):
                 nn.init.xavier_uniform_(p)
 
     def forward(self, src: torch.Tensor, pos: torch.Tensor, queries: torch.Tensor,
-                all_layers: bool = False, query_mask: torch.Tensor | None = None) -> torch.Tensor:
+                all_layers: bool = False, query_mask: torch.Tensor | None = None,
+                return_memory: bool = False):
         memory = src
         for layer in self.encoder:
             memory = layer(memory, pos)
@@ -66,7 +68,8 @@ class Transformer(nn.Module):
             out = layer(out, memory, pos, query_mask)
             if all_layers:
                 outputs.append(self.decoder_norm(out))
-        return torch.stack(outputs) if all_layers else self.decoder_norm(out)[None]
+        hs = torch.stack(outputs) if all_layers else self.decoder_norm(out)[None]
+        return (hs, memory) if return_memory else hs
 
 
 def build(cfg: dict) -> Transformer:
