@@ -142,7 +142,7 @@ _RANGES = {
 _CHOICES = {
     "model.representation": ("polyline", "bezier"), "data.stream_split": ("train", "eval"),
     "model.anchors": ("none", "border"), "loss.points_loss": ("mse", "l1"),
-    "model.exist_features": ("query", "path"), "postprocess.aggregation": ("nearest", "divergence"),
+    "model.exist_features": ("query", "path", "mask"), "postprocess.aggregation": ("nearest", "divergence"),
     "train.amp": ("none", "bf16", "fp16"), "train.device": ("auto", "cpu", "cuda"), "train.best_mode": ("max", "min"),
 }
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list",

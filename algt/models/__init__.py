@@ -40,6 +40,8 @@ anchors             none             end-point anchors per query (``algt.models.
 exist_features      query            what the existence head reads: query (the method: the
                                      decoder output) | path (plus the projected backbone features
                                      sampled along the query's predicted path, mean over its points)
+                                     | mask (plus the mask head's ego-lane probability at each of
+                                     the query's predicted points; needs ``mask_head``)
 mask_head           False            a light dense head predicting the lane masks from the
                                      encoder's output (``context_mask``/``ego_mask``, supervised
                                      by ``loss.mask_weight``); backbones without the regressor

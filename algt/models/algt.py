@@ -69,10 +69,13 @@ class ALGT(nn.Module):
             raise ValueError(f"query_groups must be >= 1, got {query_groups!r}")
         self.num_queries, self.query_groups = num_queries, query_groups
         self.query_embed = nn.Embedding(num_queries * query_groups, dim)  # group g: rows g*Q .. (g+1)*Q-1
-        if exist_features not in ("query", "path"):
-            raise ValueError(f"exist_features must be query or path, got {exist_features!r}")
-        self.exist_from_path = exist_features == "path"
-        self.exist_head = MLP(2 * dim if self.exist_from_path else dim, [dim, 1])
+        if exist_features not in ("query", "path", "mask"):
+            raise ValueError(f"exist_features must be query, path or mask, got {exist_features!r}")
+        if exist_features == "mask" and not mask_head:
+            raise ValueError("exist_features: mask reads the mask head's ego mask: set model.mask_head: true")
+        self.exist_features = exist_features
+        extra = {"query": 0, "path": dim, "mask": num_control_points}[exist_features]
+        self.exist_head = MLP(dim + extra, [dim, 1])
         self.points_head = MLP(dim, [dim, dim, num_control_points * 2])
         self.has_anchors = anchors is not None
         if self.has_anchors:  # algt.models.anchors: a reference path per query, refined by the point head
@@ -134,8 +137,11 @@ class ALGT(nn.Module):
         if self.has_anchors:
             points = points + self.reference_logits.to(points).repeat(groups, 1, 1)
         points = points.sigmoid()
-        if self.exist_from_path:
-            hs = torch.cat([hs, self._path_features(src, points.detach())], dim=-1)
+        if self.exist_features == "path":
+            hs = torch.cat([hs, self._sample_along(src, points.detach()).mean(-1)], dim=-1)
+        elif self.exist_features == "mask":  # the ego-lane probability under each of the path's points
+            ego = out["ego_mask"].detach().sigmoid()
+            hs = torch.cat([hs, self._sample_along(ego, points.detach())[..., 0, :]], dim=-1)
         logits = self.exist_head(hs).squeeze(-1)
         out["pred_logits"], out["pred_points"] = logits[-1], points[-1]
         extra = {"anchor_points": self.anchors.repeat(groups, 1)} if self.has_anchors else {}
@@ -147,18 +153,18 @@ class ALGT(nn.Module):
                                   for a, b in zip(logits[:-1], points[:-1])]
         return out
 
-    def _path_features(self, src: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Mean of ``src`` (B, c, h, w) sampled (bilinear) at ``points`` (L, B, Q, n, 2), normalised ROI
-        coordinates -> (L, B, Q, c). The feature map covers the model's view: the central
+    def _sample_along(self, grid_map: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """``grid_map`` (B, C, h, w) over the model's view, sampled (bilinear) at ``points`` (L, B, Q, n, 2),
+        normalised ROI coordinates -> (L, B, Q, C, n). The map covers the model's view: the central
         ``input_crop`` px of the 512 px context, whose centre is the ROI's."""
         crop = min(self.input_crop or CONTEXT_SIZE, CONTEXT_SIZE)
         # ROI fraction -> context px -> fraction of the view -> grid_sample's [-1, 1]
         grid = ((points * ROI_SIZE + ROI_OFFSET - (CONTEXT_SIZE - crop) / 2) / crop) * 2 - 1
         layers, batch, queries, n, _ = grid.shape
-        grid = grid.permute(1, 0, 2, 3, 4).reshape(batch, layers * queries * n, 1, 2).to(src.dtype)
-        sampled = F.grid_sample(src, grid, mode="bilinear", padding_mode="border", align_corners=False)
-        sampled = sampled.view(batch, -1, layers, queries, n).mean(-1)  # (B, c, L, Q)
-        return sampled.permute(2, 0, 3, 1)
+        grid = grid.permute(1, 0, 2, 3, 4).reshape(batch, layers * queries * n, 1, 2).to(grid_map.dtype)
+        sampled = F.grid_sample(grid_map, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        sampled = sampled.view(batch, -1, layers, queries, n)  # (B, C, L, Q, n)
+        return sampled.permute(2, 0, 3, 1, 4)
 
     def forward_masks(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         """Only the ego-lane regressor: ``context_mask`` and ``ego_mask`` logits (B, 1, s, s)."""

@@ -196,16 +196,16 @@ def test_path_existence_features_read_the_features_under_the_predicted_path():
     # ROI fractions 0, 0.5, 1 land on the first, middle and last column of a view covering the ROI
     src = torch.linspace(0, 1, 8).view(1, 1, 1, 8).expand(1, 1, 8, 8).contiguous()
     points = torch.tensor([[0.0, 0.5], [0.5, 0.5], [1.0, 0.5]]).view(1, 1, 3, 1, 2)
-    assert torch.allclose(model._path_features(src, points).flatten(), torch.tensor([0.0, 0.5, 1.0]), atol=1e-6)
+    assert torch.allclose(model._sample_along(src, points).mean(-1).flatten(), torch.tensor([0.0, 0.5, 1.0]), atol=1e-6)
     # a whole 512 context view: the ROI is its central half
     model.input_crop = None
-    assert torch.allclose(model._path_features(src, points).flatten(), torch.tensor([0.25, 0.5, 0.75]), atol=0.07)
+    assert torch.allclose(model._sample_along(src, points).mean(-1).flatten(), torch.tensor([0.25, 0.5, 0.75]), atol=0.07)
     model.input_crop = 256
     # at initialisation every query lies on its straight reference path: queries with different
     # anchors read different features
     images = torch.rand(1, 3, 64, 64)
     src = model.input_proj(model.backbone(model._prepare(images))["features"])
-    path = model._path_features(src, model(images)["pred_points"][None])  # (1, 1, Q, c)
+    path = model._sample_along(src, model(images)["pred_points"][None]).mean(-1)  # (1, 1, Q, c)
     assert path.shape == (1, 1, 6, cfg["hidden_dim"])
     assert not torch.allclose(path[0, 0, 0], path[0, 0, -1])  # different paths, different features
     with pytest.raises(ValueError, match="exist_features"):
@@ -258,3 +258,52 @@ def test_query_group_losses_are_the_mean_of_each_group_matched_alone():
     for name in ("loss_points", "loss_exist", "loss"):
         assert together[name].item() == pytest.approx(sum(e[name].item() for e in each) / 3, rel=1e-6)
     assert together["exist_prior"].item() == pytest.approx(each[0]["exist_prior"].item(), rel=1e-6)
+
+
+def test_mask_head_predicts_both_lane_masks_and_the_criterion_trains_them():
+    torch.manual_seed(0)
+    cfg = {**TINY, "backbone": "resnet18", "feature_size": 4, "mask_head": True}
+    model = build_model(cfg).train()
+    out = model(torch.rand(2, 3, 64, 64))
+    assert out["context_mask"].shape == out["ego_mask"].shape == (2, 1, 16, 16)  # 4x the 4x4 grid
+    # the pixel shuffle: the 1x1 conv's channel 2*(4*i+j)+1 ... lands at offset (i, j) of each cell of the ego mask
+    last = model.mask_head.body[2]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.arange(32, dtype=torch.float32))
+    masks = model(torch.rand(1, 3, 64, 64))
+    assert masks["context_mask"][0, 0, :4, :4].flatten().tolist() == list(range(16))
+    assert masks["ego_mask"][0, 0, 4:8, 8:12].flatten().tolist() == list(range(16, 32))
+    targets = [{"points": torch.rand(1, 20, 2), "sdf_context": torch.rand(64, 64), "sdf_ego_context": torch.rand(64, 64)}]
+    fresh = build_model(cfg).train()
+    losses = build_criterion({"mask_weight": 1.0})(fresh(torch.rand(1, 3, 64, 64)), targets)
+    assert {"loss_context_mask", "loss_ego_mask"} <= set(losses)
+    losses["loss_ego_mask"].backward()  # the dense loss reaches the features the transformer reads
+    assert fresh.mask_head.body[0].weight.grad.abs().sum() > 0
+    assert fresh.input_proj.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="mask_head"):
+        build_model({**TINY, "mask_head": True})  # the pspnet regressor predicts the masks itself
+    with pytest.raises(ValueError, match="mask_head"):
+        build_model({**cfg, "mask_head": False, "exist_features": "mask"})
+
+
+def test_mask_existence_features_are_the_ego_mask_under_the_predicted_points():
+    torch.manual_seed(0)
+    cfg = {**TINY, "backbone": "resnet18", "feature_size": 4, "mask_head": True, "exist_features": "mask",
+           "points": 5, "anchors": "border", "input_crop": 256}
+    model = build_model(cfg).eval()
+    assert model.exist_head[0].in_features == cfg["hidden_dim"] + 5
+    # existence reads only the mask part: zero the query part of its first layer, then an ego mask of
+    # a constant logit m gives every query the same logit, which moves with m
+    first = model.exist_head[0]
+    with torch.no_grad():
+        first.weight[:, : cfg["hidden_dim"]] = 0
+    last = model.mask_head.body[2]
+    logits = []
+    for m in (-3.0, 3.0):
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.fill_(m)
+        logits.append(model(torch.rand(1, 3, 64, 64))["pred_logits"])
+        assert torch.allclose(logits[-1], logits[-1][0, 0].expand_as(logits[-1]), atol=1e-6)
+    assert not torch.allclose(logits[0], logits[1])
