@@ -27,11 +27,14 @@ model:
   dim_feedforward: 256
   dropout: 0.0
   aux_loss: true
+  mask_head: true         # dense lane masks from the encoder output (README "Learning": APLS 0.46 -> 0.56 at 1000 steps)
+  exist_features: mask    # existence also reads the predicted ego-lane mask under the query's path
 # alpha 50: the control points are in [0, 1] of the ROI, so their MSE is small next to the BCE
 # match_alpha 2: the summed L1 cost then weighs about as much as the existence term (alpha 50 would
 # make the matching purely geometric, and near-duplicate queries would swap the GT between steps)
 # match_anchor 3: plus the distance from a GT path's end to each query's anchor
-loss: {alpha: 50.0, beta: 1.0, mask_weight: 0.0, match_alpha: 2.0, match_anchor: 3.0}
+# mask_weight 1: the BCE of each lane mask of the mask head (context lanes, ego lanes), at 32x32
+loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor: 3.0}
 # p_min 0.3, d_max 8: the best APLS of p_min 0.2-0.4 x d_max 8/10 on a tuning split (seed 100) that
 # plays no part in the reported figures (bench/diagnose_existence.py, README)
 postprocess: {p_min: 0.3, d_max: 8.0, curve_samples: 20}
