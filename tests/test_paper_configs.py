@@ -70,3 +70,11 @@ def test_no_paper_config_calls_default_yaml_the_ablation_default():
     for path in PAPER.glob("*.yaml"):
         text = path.read_text().lower()
         assert "= the paper default" not in text, path.name
+
+
+def test_the_mask_variant_adds_only_the_mask_head_to_the_resnet50_row():
+    cfg, row = _cfg("backbone-resnet50+mask.yaml"), _cfg("backbone-resnet50.yaml")
+    assert _diff(cfg, row) == {"model.mask_head", "model.exist_features", "stages"}
+    assert cfg["model"]["mask_head"] is True and cfg["model"]["exist_features"] == "mask"
+    assert [s["steps"] for s in cfg["stages"]] == [s["steps"] for s in row["stages"]]
+    assert cfg["stages"][0]["losses"] == {"mask_weight": 1.0}
