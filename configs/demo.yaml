@@ -1,12 +1,14 @@
-# The demo (algt demo): about 17 minutes on a 2-core CPU (data included) on the synthetic dataset.
+# The demo (algt demo): about 18 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
 # tokens), a (n_enc, n_dec, c, n_Q) = (2, 2, 128, 20) path predictor with DETR's auxiliary losses
 # and end-point anchor queries (algt.models.anchors: each query refines a reference path from the
 # ego to a point on the ROI border, and the matching follows the anchors, so the existence head gets
-# a stable target; README "Learning"), polyline-20, one path stage (the stacked PSPNet regressor costs ~3x per step on a CPU and did
-# not learn faster at this scale). Items are made in the model's view and cached in memory, and
-# the weights are channels-last: ~3.8 steps/s of batch 8 on 2 cores with the fused AdamW (measured 2026-12-16).
+# a stable target; README "Learning"), a mask head (the lane masks predicted densely from the
+# encoder output, the cheap stand-in for the method's ego-lane regressor: the stacked PSPNet
+# regressor costs ~3x per step on a CPU), polyline-20, one path stage. Items (image + both lane
+# masks) are made in the model's view and cached in memory, and the weights are channels-last:
+# ~3.5 steps/s of batch 8 on 2 cores after the first epoch (measured 2026-12-16).
 #   algt demo                                     (generates data/, trains, predicts, reports)
 #   algt train --config configs/demo.yaml data.train_dir=DIR data.val_dir=DIR --out runs/x
 model:
@@ -41,7 +43,7 @@ postprocess: {p_min: 0.3, d_max: 8.0, curve_samples: 20}
 data:
   batch_size: 8
   num_workers: 0
-  cache: true             # items in the 128 px view kept in memory (~0.6 GB): no PNG decoding after epoch 1
+  cache: true             # items in the 128 px view kept in memory (~1 GB with the masks): no PNG decoding after epoch 1
 train:
   lr: 5.0e-4
   backbone_lr: 2.0e-4
