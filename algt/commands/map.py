@@ -42,6 +42,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-poses", type=int, default=20000, help="pose budget (default 20000)")
     parser.add_argument("--seed-spacing", type=int, default=96, help="seed grid spacing in px (default 96)")
     parser.add_argument("--seed-headings", type=int, default=8, help="headings per seed (default 8)")
+    parser.add_argument("--seeding", default="consensus", choices=("consensus", "grid"),
+                        help="consensus (default): the grid poses only vote; seeds where their predictions agree, "
+                             "predicted nodes without that agreement dropped. grid: every grid pose is a seed")
+    parser.add_argument("--seed-min-support", type=float, default=0.035,
+                        help="consensus: lane support of a seed (a fraction of the poses that see the place, default 0.035)")
+    parser.add_argument("--leaf-min-support", type=float, default=0.02,
+                        help="consensus: lane support a leaf needs to be driven on (default 0.02)")
+    parser.add_argument("--keep-min-support", type=float, default=0.0,
+                        help="consensus: lane support a predicted node needs to be merged (default 0: every node)")
     parser.add_argument("--merge-radius", type=float, default=6.0, help="node fusion radius in px (default 6)")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
@@ -67,13 +76,18 @@ def run(args) -> int:
         raise ValueError("--oracle needs --gt (the GT graph to drive with)")
     if args.max_poses < 1 or args.batch_size < 1:
         raise ValueError("--max-poses and --batch-size must be >= 1")
+    for name in ("seed_min_support", "leaf_min_support", "keep_min_support"):
+        if not getattr(args, name) >= 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0 (a fraction of poses), got {getattr(args, name)}")
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)
     gt_city = load_tile_gt(args.gt, tile) if args.gt else None
     gt_image = gt_in_image_pixels(gt_city, tile) if gt_city is not None else None
     config = MapConfig(seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
-                       merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size)
+                       merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
+                       seeding=args.seeding, seed_min_support=args.seed_min_support,
+                       leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support)
     if args.oracle:
         driver = OracleDriver(gt_image)
         identity = {"driver": "oracle", "gt": str(Path(args.gt).resolve())}

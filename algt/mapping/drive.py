@@ -8,10 +8,21 @@ graph in ROI pixels; the graph is mapped back to image pixels and merged into on
 averaged, edges directed). Every new leaf of the merged graph that lies inside the image and is
 not near a pose already driven becomes a new pose, driven next (lanes are followed depth first).
 
-Seeding rule (the demo model has no ego-lane regressor): a grid of start poses every
-``seed_spacing`` px inside the image margin, ``seed_headings`` headings each (0, 45, 90, ...
-degrees). A pose whose crop shows no lane gives the model's best guess; the oracle driver gives
-nothing there.
+Seeding rules (``MapConfig.seeding``; algt has no seeding from an ego-lane regressor's mask yet,
+so these apply to every model):
+
+- ``"consensus"`` (default): candidate poses on a grid every ``seed_spacing`` px inside the image
+  margin, ``seed_headings`` headings each (0, 45, 90, ... degrees), are predicted first, and only
+  to vote: their successor graphs fill a :class:`~algt.mapping.support.LaneSupport` map (the
+  fraction of the poses that see a place which predict a lane there in a direction). The seeds
+  are the peaks of that map with support >= ``seed_min_support`` (strongest first, one per
+  ``seed_nms_radius`` px and direction); a leaf is driven on only where the support in its
+  direction is >= ``leaf_min_support``, and from every driven pose only the predicted nodes with
+  support >= ``keep_min_support`` are merged (edges between kept nodes; 0 by default: merge all). A successor model predicts
+  confident paths from every pose, also off the lanes; the agreement of many poses is what tells
+  real lanes apart (``bench/map_seeding.py`` measures it).
+- ``"grid"``: every candidate pose is a seed and every prediction is merged whole (the first rule;
+  a pose whose crop shows no lane gives the model's best guess, the oracle driver nothing).
 
 The run stops when no pose is left or ``max_poses`` poses were driven. The whole state (driven
 poses, queue, graph) is written to ``state_path`` after every ``checkpoint_every`` batches, so a
@@ -45,11 +56,13 @@ from algt.graph import ROI_OFFSET
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle
 from algt.mapping.graph import GlobalGraph
+from algt.mapping.support import LaneSupport
 
 __all__ = ["MapConfig", "Driver", "ModelDriver", "OracleDriver", "MapRun", "seed_poses"]
 
 Pose = tuple[float, float, float]
-STATE_VERSION = 1
+STATE_VERSION = 2
+SEEDING_RULES = ("consensus", "grid")
 
 
 @dataclass
@@ -67,6 +80,19 @@ class MapConfig:
     covered_radius: float = 16.0  # a pose on a lane mapped already (a node this close with an
     #                               outgoing edge within revisit_angle) is not driven
     checkpoint_every: int = 4  # batches between state checkpoints
+    seeding: str = "consensus"  # "consensus" or "grid" (module docstring)
+    seed_min_support: float = 0.035  # consensus: a support peak this high is a seed
+    keep_min_support: float = 0.0  # consensus: predicted nodes with less support are not merged
+    #                                (0: all; pruning nodes cuts the lanes apart, see the README)
+    leaf_min_support: float = 0.02  # consensus: a leaf with less support is not driven on
+    seed_nms_radius: float = 16.0  # consensus: px between seeds of similar direction
+    support_cell: float = 8.0  # LaneSupport grid (px), direction bins, window (cells)
+    support_bins: int = 8
+    support_box: int = 3
+
+    def __post_init__(self):
+        if self.seeding not in SEEDING_RULES:
+            raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
 
 
 class Driver(Protocol):
@@ -168,9 +194,18 @@ class MapRun:
         h, w = self.image.shape[:2]
         self.reader = array_reader(self.image)
         self.graph = GlobalGraph(self.config.merge_radius)
-        self.queue: list[Pose] = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings,
-                                            self.config.margin)
-        self.queue.reverse()  # popped from the end: the first seed first
+        grid = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings, self.config.margin)
+        self.support: LaneSupport | None = None
+        self.candidates: list[Pose] = []  # consensus: poses still to vote, popped from the end
+        self.voted = 0
+        self.seeds: list[Pose] = []
+        if self.config.seeding == "consensus":
+            self.support = LaneSupport(w, h, self.config.support_cell, self.config.support_bins,
+                                       self.config.support_box)
+            self.candidates = grid[::-1]
+            self.queue: list[Pose] = []
+        else:
+            self.queue = grid[::-1]  # popped from the end: the first seed first
         self.driven: list[Pose] = []
         self.elapsed = 0.0
         self.resumed = False
@@ -182,7 +217,10 @@ class MapRun:
     def _state(self) -> dict:
         return {"version": STATE_VERSION, "identity": self.identity, "config": asdict(self.config),
                 "graph": self.graph.state(), "queue": [list(p) for p in self.queue],
-                "driven": [list(p) for p in self.driven], "elapsed": self.elapsed}
+                "driven": [list(p) for p in self.driven], "elapsed": self.elapsed,
+                "support": self.support.state() if self.support is not None else None,
+                "candidates": [list(p) for p in self.candidates], "voted": self.voted,
+                "seeds": [list(p) for p in self.seeds]}
 
     def _load(self) -> None:
         state = safe_load_pickle(self.state_path)
@@ -197,6 +235,10 @@ class MapRun:
         for p in state["driven"]:
             self._mark_driven(tuple(p))
         self.elapsed = float(state["elapsed"])
+        self.support = LaneSupport.from_state(state["support"]) if state["support"] is not None else None
+        self.candidates = [tuple(p) for p in state["candidates"]]
+        self.voted = int(state["voted"])
+        self.seeds = [tuple(p) for p in state["seeds"]]
         self.resumed = True
 
     def save(self) -> None:
@@ -262,12 +304,56 @@ class MapRun:
                 ux, uy = self.graph.position(u)
                 dx, dy = dx + x - ux, dy + y - uy
             pose = (x, y, math.atan2(dy, dx))
+            if self.support is not None and self.support.value(*pose) < self.config.leaf_min_support:
+                continue  # consensus: the predictions do not agree on a lane going on from here
             if self._inside(x, y) and not self._was_driven(pose):
                 poses.append(pose)
         return poses
 
+    def _vote(self) -> int:
+        """Consensus seeding: predict one batch of candidate poses into the lane support; after the
+        last one, its peaks become the seeds. Returns how many candidates were predicted."""
+        t0 = time.perf_counter()
+        batch = [self.candidates.pop() for _ in range(min(self.config.batch_size, len(self.candidates)))]
+        if batch:
+            contexts = np.stack([warp_window(self.reader, ego_affine(*pose)) for pose in batch])
+            for pose, roi_graph in zip(batch, self.driver.predict(contexts, batch)):
+                to_image = cv2.invertAffineTransform(_roi_affine(pose))
+                self.support.add(to_image, graph_to_frame(roi_graph, to_image))
+            self.voted += len(batch)
+        if not self.candidates:
+            self.support.finalize()
+            self.seeds = self.support.seeds(self.config.seed_min_support, self.config.seed_nms_radius,
+                                            self.config.margin)
+            self.queue = self.seeds[::-1]
+        self.elapsed += time.perf_counter() - t0
+        return len(batch)
+
+    def _supported(self, graph: nx.DiGraph) -> nx.DiGraph:
+        """The nodes of ``graph`` (image px) with lane support >= ``keep_min_support`` in their
+        direction (to the first successor, else from the first predecessor), edges between them."""
+        nodes, xy, heading = [], [], []
+        for n, pos in graph.nodes(data="pos"):
+            nxt = next(iter(graph.successors(n)), None)
+            a, b = (n, nxt) if nxt is not None else (next(iter(graph.predecessors(n)), None), n)
+            if a is None:
+                continue  # an isolated node: nothing to merge anyway
+            pa, pb = graph.nodes[a]["pos"], graph.nodes[b]["pos"]
+            nodes.append(n)
+            xy.append(pos[:2])
+            heading.append(math.atan2(float(pb[1] - pa[1]), float(pb[0] - pa[0])))
+        if not nodes:
+            return nx.DiGraph()
+        keep = self.support.values(np.asarray(xy, dtype=np.float64), np.asarray(heading)) >= self.config.keep_min_support
+        return graph.subgraph([n for n, k in zip(nodes, keep) if k]).copy()
+
     def step(self) -> int:
-        """Drive one batch of poses; returns how many (0: done)."""
+        """Vote with one batch of candidates (consensus seeding) or drive one batch of poses;
+        returns how many (0: done)."""
+        if self.support is not None and not self.support.finalized:
+            voted = self._vote()
+            if voted:
+                return voted
         t0 = time.perf_counter()
         batch = self._next_batch()
         if not batch:
@@ -279,6 +365,8 @@ class MapRun:
             if roi_graph.number_of_nodes() == 0:
                 continue
             image_graph = graph_to_frame(roi_graph, cv2.invertAffineTransform(_roi_affine(pose)))
+            if self.support is not None:
+                image_graph = self._supported(image_graph)
             mapping = self.graph.merge(image_graph)
             new_poses.extend(self._frontier(list(mapping.values())))
         # depth first: the new poses are driven before the remaining seeds, first one first
@@ -297,9 +385,9 @@ class MapRun:
             if batches % self.config.checkpoint_every == 0:
                 self.save()
             if progress:
-                progress(len(self.driven), len(self.queue))
+                progress(len(self.driven) + self.voted, len(self.queue) + len(self.candidates))
         self.save()
 
     @property
     def done(self) -> bool:
-        return not self.queue or len(self.driven) >= self.config.max_poses
+        return not self.candidates and (not self.queue or len(self.driven) >= self.config.max_poses)

@@ -1,0 +1,161 @@
+"""Lane support: where the successor predictions of many start poses agree (``algt map``'s consensus seeding).
+
+A successor model trained only on poses at a lane start predicts confident paths from every pose,
+also from buildings or against the traffic, and its existence scores hardly tell those apart
+(measured on the demo model, ``bench/map_seeding.py``: ROC AUC 0.66-0.73 for the max score,
+the number of paths, the first segment's angle or a second pose further along). What does
+separate them is agreement between poses: a real lane is predicted, in the same direction, from
+many poses that see it, a hallucinated path only from its own pose (AUC 0.79 per predicted
+point, same bench).
+
+:class:`LaneSupport` counts that agreement. Each candidate pose's predicted successor graph
+(image pixels) votes once for every cell of a ``cell`` px grid and direction bin (``bins`` of
+``2 pi / bins`` rad) its edges pass through; a pose's ROI (the 256x256 px square ahead of it)
+counts once as "seen" for every cell it covers. After :meth:`finalize` both counts are summed over
+a ``box`` x ``box`` cell window (and the votes over the two neighbouring bins at half weight), and
+
+    support(x, y, heading) = votes / max(seen, 1)
+
+is the fraction of the poses that saw a place which predicted a lane there in that direction
+(0 to a few tenths: with the demo model lanes reach 0.02-0.1; dimensionless, so it does not depend on the grid's spacing or on the image border).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import networkx as nx
+import numpy as np
+from scipy.ndimage import uniform_filter
+
+from algt.graph import ROI_SIZE
+
+__all__ = ["LaneSupport"]
+
+
+class LaneSupport:
+    """Direction-binned vote map over an image of ``width`` x ``height`` px (see the module docstring)."""
+
+    def __init__(self, width: int, height: int, cell: float = 8.0, bins: int = 8, box: int = 3):
+        if not (cell > 0 and bins >= 1 and box >= 1 and width >= 1 and height >= 1):
+            raise ValueError(f"lane support needs cell > 0 px, bins >= 1, box >= 1 and a non-empty image, "
+                             f"got cell={cell}, bins={bins}, box={box}, size={width}x{height}")
+        self.width, self.height, self.cell, self.bins, self.box = int(width), int(height), float(cell), int(bins), int(box)
+        self.shape = (int(math.ceil(height / cell)), int(math.ceil(width / cell)))
+        self.votes = np.zeros((*self.shape, self.bins), dtype=np.float32)  # (rows, cols, bins)
+        self.seen = np.zeros(self.shape, dtype=np.float32)
+        self.poses = 0
+        self._support: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ voting
+    def _bin(self, heading: np.ndarray | float) -> np.ndarray:
+        return np.round(np.asarray(heading) / (2 * math.pi / self.bins)).astype(np.int64) % self.bins
+
+    def add(self, roi_to_image: np.ndarray, graph: nx.DiGraph) -> None:
+        """One candidate pose: its ROI (2x3 affine ROI px -> image px) is seen, and the edges of its
+        predicted ``graph`` (node ``pos`` in image px) vote once per cell and bin."""
+        if self._support is not None:
+            raise RuntimeError("lane support is finalised; no more votes")
+        corners = np.array([[0, 0], [ROI_SIZE, 0], [ROI_SIZE, ROI_SIZE], [0, ROI_SIZE]], dtype=np.float64)
+        quad = corners @ roi_to_image[:, :2].T + roi_to_image[:, 2]
+        mask = np.zeros(self.shape, dtype=np.uint8)
+        cv2.fillConvexPoly(mask, np.round(quad / self.cell * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+        self.seen += mask
+        cells = self._edge_cells(graph)
+        if len(cells):
+            self.votes[cells[:, 0], cells[:, 1], cells[:, 2]] += 1.0
+        self.poses += 1
+
+    def _edge_cells(self, graph: nx.DiGraph, step: float = 2.0) -> np.ndarray:
+        """Unique ``(row, col, bin)`` of the cells the edges pass through (points every ``step`` px)."""
+        out = []
+        for u, v in graph.edges:
+            p = np.asarray(graph.nodes[u]["pos"][:2], dtype=np.float64)
+            q = np.asarray(graph.nodes[v]["pos"][:2], dtype=np.float64)
+            length = float(np.hypot(*(q - p)))
+            if not length > 0 or not np.isfinite(length):
+                continue
+            t = np.arange(0.0, length, step)[:, None] / length
+            xy = p + t * (q - p)
+            b = int(self._bin(math.atan2(q[1] - p[1], q[0] - p[0])))
+            col, row = np.floor(xy[:, 0] / self.cell).astype(np.int64), np.floor(xy[:, 1] / self.cell).astype(np.int64)
+            ok = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+            out.append(np.stack([row[ok], col[ok], np.full(int(ok.sum()), b)], axis=1))
+        if not out:
+            return np.zeros((0, 3), dtype=np.int64)
+        return np.unique(np.concatenate(out), axis=0)
+
+    def finalize(self) -> None:
+        """Sum over the box window (votes also over the neighbouring bins at half weight) and divide."""
+        k = self.box
+        votes = uniform_filter(self.votes, size=(k, k, 1), mode="constant") * (k * k)
+        if self.bins > 2:
+            votes = votes + 0.5 * (np.roll(votes, 1, axis=2) + np.roll(votes, -1, axis=2))
+        seen = uniform_filter(self.seen, size=(k, k), mode="constant") * (k * k)
+        self._support = (votes / np.maximum(seen, 1.0)[..., None]).astype(np.float32)
+
+    @property
+    def finalized(self) -> bool:
+        return self._support is not None
+
+    # ------------------------------------------------------------------ queries
+    def values(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """Support at points ``xy`` (N, 2) image px with directions ``heading`` (N,) rad; 0 outside."""
+        if self._support is None:
+            raise RuntimeError("finalize() the lane support first")
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        col, row = np.floor(xy[:, 0] / self.cell), np.floor(xy[:, 1] / self.cell)
+        ok = np.isfinite(col) & np.isfinite(row) & (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        out = np.zeros(len(xy), dtype=np.float64)
+        b = self._bin(np.asarray(heading, dtype=np.float64).reshape(-1)[ok])
+        out[ok] = self._support[row[ok].astype(np.int64), col[ok].astype(np.int64), b]
+        return out
+
+    def value(self, x: float, y: float, heading: float) -> float:
+        return float(self.values(np.array([[x, y]]), np.array([heading]))[0])
+
+    def seeds(self, min_support: float, spacing: float, margin: float = 0.0) -> list[tuple[float, float, float]]:
+        """Start poses where the support peaks: every cell and bin with support >= ``min_support``
+        that is the maximum of its 3x3 cell window in its bin, strongest first, at the cell centre
+        with the bin's heading; a peak within ``spacing`` px of a stronger one of a bin within one
+        of its own is dropped, as is one within ``margin`` px of the image border."""
+        if self._support is None:
+            raise RuntimeError("finalize() the lane support first")
+        s = self._support
+        padded = np.pad(s, ((1, 1), (1, 1), (0, 0)), constant_values=-1.0)
+        local_max = np.ones(s.shape, dtype=bool)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr or dc:
+                    local_max &= s >= padded[1 + dr:1 + dr + s.shape[0], 1 + dc:1 + dc + s.shape[1]]
+        rows, cols, bins = np.nonzero(local_max & (s >= min_support))
+        order = np.lexsort((bins, cols, rows, -s[rows, cols, bins]))  # strongest first, ties by position
+        kept: list[tuple[float, float, float]] = []
+        grid: dict[tuple[int, int], list[tuple[float, float, int]]] = {}  # kept peaks by cell of `spacing` px
+        size = max(float(spacing), 1e-9)
+        for i in order:
+            x, y = (cols[i] + 0.5) * self.cell, (rows[i] + 0.5) * self.cell
+            if not (margin <= x < self.width - margin and margin <= y < self.height - margin):
+                continue
+            b = int(bins[i])
+            gx, gy = int(x // size), int(y // size)
+            if any(math.hypot(x - kx, y - ky) < spacing and min((b - kb) % self.bins, (kb - b) % self.bins) <= 1
+                   for dx in (-1, 0, 1) for dy in (-1, 0, 1) for kx, ky, kb in grid.get((gx + dx, gy + dy), ())):
+                continue
+            kept.append((float(x), float(y), 2 * math.pi * b / self.bins))
+            grid.setdefault((gx, gy), []).append((x, y, b))
+        return kept
+
+    # ------------------------------------------------------------------ state
+    def state(self) -> dict:
+        return {"size": (self.width, self.height), "cell": self.cell, "bins": self.bins, "box": self.box,
+                "votes": self.votes, "seen": self.seen, "poses": self.poses, "finalized": self.finalized}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "LaneSupport":
+        out = cls(*state["size"], state["cell"], state["bins"], state["box"])
+        out.votes, out.seen, out.poses = state["votes"], state["seen"], int(state["poses"])
+        if state["finalized"]:
+            out.finalize()
+        return out

@@ -1,0 +1,106 @@
+"""Consensus seeding of ``algt map``: the lane support map, its seeds and the driving it gates."""
+
+import math
+
+import cv2
+import networkx as nx
+import numpy as np
+import pytest
+
+from algt.cli import main
+from algt.data.extract import crop_to_roi, graph_to_frame
+from algt.mapping import MapConfig
+from algt.mapping.drive import MapRun, _roi_affine
+from algt.mapping.support import LaneSupport
+
+LANE_Y = 200.0  # a straight lane along y = 200 px, driven towards +x, through a 400 x 400 image
+
+
+def _lane_graph(x0=0.0, x1=400.0, step=10.0, y=LANE_Y):
+    g = nx.DiGraph()
+    xs = np.arange(x0, x1 + 1e-9, step)
+    for i, x in enumerate(xs):
+        g.add_node(i, pos=np.array([x, y]))
+    g.add_edges_from((i, i + 1) for i in range(len(xs) - 1))
+    return g
+
+
+class HallucinatingDriver:
+    """Like a successor model trained only at lane starts: from every pose it predicts the part of
+    the true lane its ROI shows (when it looks along the lane) and, always, a confident 60 px
+    path straight ahead of the pose, wherever the pose is."""
+
+    def __init__(self):
+        self.lane = _lane_graph()
+
+    def predict(self, contexts, poses):
+        out = []
+        for pose in poses:
+            roi = nx.DiGraph()
+            if abs(math.remainder(pose[2], 2 * math.pi)) < math.pi / 3:  # looking along the lane
+                roi = nx.convert_node_labels_to_integers(crop_to_roi(graph_to_frame(self.lane, _roi_affine(pose))))
+            k = roi.number_of_nodes()
+            for j, y in enumerate(np.arange(255.0, 190.0, -6.0)):  # ahead of the ego at (128, 255)
+                roi.add_node(k + j, pos=np.array([128.0, y]))
+                if j:
+                    roi.add_edge(k + j - 1, k + j)
+            out.append(roi)
+        return out
+
+
+def _on_lane_fraction(graph: nx.DiGraph) -> float:
+    xy = np.array([p for _, p in graph.nodes(data="pos")])
+    return float(np.mean(np.abs(xy[:, 1] - LANE_Y) <= 4.0))
+
+
+def test_support_is_high_where_poses_agree_and_seeds_lie_there():
+    support = LaneSupport(400, 400, cell=8.0, bins=8, box=3)
+    lane = _lane_graph()
+    for k in range(12):  # 12 poses see the lane; one more sees it too but predicts a lone path
+        support.add(cv2.invertAffineTransform(_roi_affine((100.0 + 10 * k, LANE_Y, 0.0))), lane)
+    lone = _lane_graph(100, 300, y=120.0)
+    support.add(cv2.invertAffineTransform(_roi_affine((100.0, 120.0, 0.0))), lone)
+    support.finalize()
+    on = support.values(np.array([[150.0, LANE_Y], [250.0, LANE_Y]]), np.zeros(2))
+    against = support.values(np.array([[150.0, LANE_Y]]), np.array([math.pi]))
+    off = support.values(np.array([[150.0, 120.0], [150.0, 300.0]]), np.zeros(2))
+    assert np.all(on > 0.5) and against[0] == 0.0  # the other direction got no vote
+    assert 0 < off[0] < 0.2 and off[1] == 0.0
+    seeds = support.seeds(min_support=0.3, spacing=16.0, margin=8.0)
+    assert seeds and all(abs(y - LANE_Y) <= 8 and h == 0.0 for _, y, h in seeds)
+    xs = sorted(x for x, _, _ in seeds)
+    assert np.all(np.diff(xs) >= 16.0)  # one seed per 16 px along the lane
+    with pytest.raises(RuntimeError, match="finalised"):
+        support.add(np.eye(2, 3), lane)
+    assert LaneSupport.from_state(support.state()).value(150.0, LANE_Y, 0.0) == pytest.approx(on[0])
+
+
+def test_consensus_seeding_drops_what_only_one_pose_predicts():
+    image = np.zeros((400, 400, 3), np.uint8)  # the driver does not look at the image
+    grid = MapRun(image, HallucinatingDriver(), MapConfig(seeding="grid", seed_spacing=64))
+    grid.run()
+    consensus = MapRun(image, HallucinatingDriver(),
+                       MapConfig(seed_spacing=64, seed_min_support=0.3, leaf_min_support=0.3))
+    consensus.run()
+    g, c = grid.graph.to_networkx(), consensus.graph.to_networkx()
+    assert _on_lane_fraction(g) < 0.4  # every grid pose's hallucination is merged
+    assert consensus.voted == len(grid.driven) > 0 and consensus.seeds
+    assert _on_lane_fraction(c) > 0.9 and c.number_of_nodes() < g.number_of_nodes() / 3
+    xs = [p[0] for _, p in c.nodes(data="pos") if abs(p[1] - LANE_Y) <= 4.0]
+    assert min(xs) < 60 and max(xs) > 340  # the lane is mapped across the image
+    pruned = MapRun(image, HallucinatingDriver(),
+                    MapConfig(seed_spacing=64, seed_min_support=0.3, leaf_min_support=0.3, keep_min_support=0.3))
+    pruned.run()
+    assert _on_lane_fraction(pruned.graph.to_networkx()) == 1.0  # the seeds' own hallucinations dropped too
+
+
+def test_bad_seeding_settings_are_refused(tmp_path, capsys):
+    with pytest.raises(ValueError, match="unknown seeding rule 'mask'"):
+        MapConfig(seeding="mask")
+    with pytest.raises(ValueError, match="cell > 0"):
+        LaneSupport(100, 100, cell=0.0)
+    image = tmp_path / "a.png"
+    cv2.imwrite(str(image), np.zeros((64, 64, 3), np.uint8))
+    assert main(["map", str(image), "--oracle", "--gt", str(tmp_path / "none.pickle"), "--out", str(tmp_path / "o"),
+                 "--seed-min-support", "-0.1"]) == 2
+    assert "--seed-min-support must be >= 0" in capsys.readouterr().err
