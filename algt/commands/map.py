@@ -45,12 +45,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seeding", default="consensus", choices=("consensus", "grid"),
                         help="consensus (default): the grid poses only vote; seeds where their predictions agree, "
                              "predicted nodes without that agreement dropped. grid: every grid pose is a seed")
-    parser.add_argument("--seed-min-support", type=float, default=0.035,
-                        help="consensus: lane support of a seed (a fraction of the poses that see the place, default 0.035)")
-    parser.add_argument("--leaf-min-support", type=float, default=0.02,
-                        help="consensus: lane support a leaf needs to be driven on (default 0.02)")
-    parser.add_argument("--keep-min-support", type=float, default=0.0,
-                        help="consensus: lane support a predicted node needs to be merged (default 0: every node)")
+    parser.add_argument("--seed-min-support", type=float, default=0.05,
+                        help="consensus: lane support of a seed (the fraction of the grid poses seeing a place "
+                             "that predict a lane through it in that direction; default 0.05)")
+    parser.add_argument("--leaf-min-support", type=float, default=0.05,
+                        help="consensus: lane support a leaf needs to be driven on (default 0.05)")
+    parser.add_argument("--keep-min-support", type=float, default=0.01,
+                        help="consensus: a predicted path is cut where its support drops below this "
+                             "(default 0.01; 0: every predicted node is merged)")
     parser.add_argument("--merge-radius", type=float, default=6.0, help="node fusion radius in px (default 6)")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))

@@ -18,7 +18,8 @@ so these apply to every model):
   are the peaks of that map with support >= ``seed_min_support`` (strongest first, one per
   ``seed_nms_radius`` px and direction); a leaf is driven on only where the support in its
   direction is >= ``leaf_min_support``, and from every driven pose only the predicted nodes with
-  support >= ``keep_min_support`` are merged (edges between kept nodes; 0 by default: merge all). A successor model predicts
+  support >= ``keep_min_support`` reached from a supported start through supported nodes are
+  merged (each path cut where the support drops; 0: merge every node). A successor model predicts
   confident paths from every pose, also off the lanes; the agreement of many poses is what tells
   real lanes apart (``bench/map_seeding.py`` measures it).
 - ``"grid"``: every candidate pose is a seed and every prediction is merged whole (the first rule;
@@ -81,10 +82,9 @@ class MapConfig:
     #                               outgoing edge within revisit_angle) is not driven
     checkpoint_every: int = 4  # batches between state checkpoints
     seeding: str = "consensus"  # "consensus" or "grid" (module docstring)
-    seed_min_support: float = 0.035  # consensus: a support peak this high is a seed
-    keep_min_support: float = 0.0  # consensus: predicted nodes with less support are not merged
-    #                                (0: all; pruning nodes cuts the lanes apart, see the README)
-    leaf_min_support: float = 0.02  # consensus: a leaf with less support is not driven on
+    seed_min_support: float = 0.05  # consensus: a support peak this high is a seed
+    keep_min_support: float = 0.01  # consensus: a predicted path is cut where its support drops below
+    leaf_min_support: float = 0.05  # consensus: a leaf with less support is not driven on
     seed_nms_radius: float = 16.0  # consensus: px between seeds of similar direction
     support_cell: float = 8.0  # LaneSupport grid (px), direction bins, window (cells)
     support_bins: int = 8
@@ -330,8 +330,9 @@ class MapRun:
         return len(batch)
 
     def _supported(self, graph: nx.DiGraph) -> nx.DiGraph:
-        """The nodes of ``graph`` (image px) with lane support >= ``keep_min_support`` in their
-        direction (to the first successor, else from the first predecessor), edges between them."""
+        """``graph`` (image px) cut where the lane support in a node's direction (to its first
+        successor, else from its first predecessor) drops below ``keep_min_support``: the nodes
+        reached from a supported start node through supported nodes, edges between them."""
         nodes, xy, heading = [], [], []
         for n, pos in graph.nodes(data="pos"):
             nxt = next(iter(graph.successors(n)), None)
@@ -344,8 +345,17 @@ class MapRun:
             heading.append(math.atan2(float(pb[1] - pa[1]), float(pb[0] - pa[0])))
         if not nodes:
             return nx.DiGraph()
-        keep = self.support.values(np.asarray(xy, dtype=np.float64), np.asarray(heading)) >= self.config.keep_min_support
-        return graph.subgraph([n for n, k in zip(nodes, keep) if k]).copy()
+        values = self.support.values(np.asarray(xy, dtype=np.float64), np.asarray(heading))
+        supported = {n for n, v in zip(nodes, values) if v >= self.config.keep_min_support}
+        # each path is cut at its first unsupported node: what stays hangs together from its start
+        stack = [n for n in supported if graph.in_degree(n) == 0]
+        keep = set(stack)
+        while stack:
+            for v in graph.successors(stack.pop()):
+                if v in supported and v not in keep:
+                    keep.add(v)
+                    stack.append(v)
+        return graph.subgraph(keep).copy()
 
     def step(self) -> int:
         """Vote with one batch of candidates (consensus seeding) or drive one batch of poses;

@@ -138,15 +138,17 @@ class GlobalGraph:
         return mapping
 
     def covered(self, x: float, y: float, heading: float, radius: float, max_angle: float) -> bool:
-        """Whether a node within ``radius`` px has an outgoing edge within ``max_angle`` of
-        ``heading`` (that lane is mapped already)."""
+        """Whether a node within ``radius`` px, not behind the pose (its offset along ``heading``
+        >= 0), has an outgoing edge within ``max_angle`` of ``heading`` (the lane ahead is mapped
+        already). Nodes behind do not count: the lane a leaf ends is mapped up to the leaf only."""
         cx, cy = self._cell(x, y)
         reach = int(math.ceil(radius / self.merge_radius))
         for dx in range(-reach, reach + 1):
             for dy in range(-reach, reach + 1):
                 for node in self._grid.get((cx + dx, cy + dy), ()):
                     px, py = self.position(node)
-                    if math.hypot(px - x, py - y) > radius:
+                    if math.hypot(px - x, py - y) > radius or \
+                            (px - x) * math.cos(heading) + (py - y) * math.sin(heading) < 0:
                         continue
                     for v in self.succ.get(node, ()):
                         qx, qy = self.position(v)

@@ -11,13 +11,16 @@ point, same bench).
 :class:`LaneSupport` counts that agreement. Each candidate pose's predicted successor graph
 (image pixels) votes once for every cell of a ``cell`` px grid and direction bin (``bins`` of
 ``2 pi / bins`` rad) its edges pass through; a pose's ROI (the 256x256 px square ahead of it)
-counts once as "seen" for every cell it covers. After :meth:`finalize` both counts are summed over
-a ``box`` x ``box`` cell window (and the votes over the two neighbouring bins at half weight), and
+counts once as "seen" for every cell it covers. After :meth:`finalize`,
 
-    support(x, y, heading) = votes / max(seen, 1)
+    support(x, y, heading) = (most votes of the heading's bin in the ``box`` x ``box`` cells
+                              around the cell) / (poses that saw the cell)
 
-is the fraction of the poses that saw a place which predicted a lane there in that direction
-(0 to a few tenths: with the demo model lanes reach 0.02-0.1; dimensionless, so it does not depend on the grid's spacing or on the image border).
+is the fraction of the poses that saw a place which predicted a lane through it in that
+direction (dimensionless, so it does not depend on the grid's spacing or on the image border;
+the window forgives a path one cell off). A successor model predicts only the lanes reachable
+from its own pose, so even on a lane most poses that see it do not vote for it: with the demo
+model half of its predicted points have support <= 0.02 and one in a hundred >= 0.1.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import math
 import cv2
 import networkx as nx
 import numpy as np
-from scipy.ndimage import uniform_filter
+from scipy.ndimage import maximum_filter
 
 from algt.graph import ROI_SIZE
 
@@ -87,13 +90,9 @@ class LaneSupport:
         return np.unique(np.concatenate(out), axis=0)
 
     def finalize(self) -> None:
-        """Sum over the box window (votes also over the neighbouring bins at half weight) and divide."""
-        k = self.box
-        votes = uniform_filter(self.votes, size=(k, k, 1), mode="constant") * (k * k)
-        if self.bins > 2:
-            votes = votes + 0.5 * (np.roll(votes, 1, axis=2) + np.roll(votes, -1, axis=2))
-        seen = uniform_filter(self.seen, size=(k, k), mode="constant") * (k * k)
-        self._support = (votes / np.maximum(seen, 1.0)[..., None]).astype(np.float32)
+        """The most votes of a bin within the box window, divided by the cell's ``seen``."""
+        votes = maximum_filter(self.votes, size=(self.box, self.box, 1), mode="constant")
+        self._support = (votes / np.maximum(self.seen, 1.0)[..., None]).astype(np.float32)
 
     @property
     def finalized(self) -> bool:
