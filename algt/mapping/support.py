@@ -50,6 +50,7 @@ class LaneSupport:
         self.seen = np.zeros(self.shape, dtype=np.float32)
         self.poses = 0
         self._support: np.ndarray | None = None
+        self._ratio: np.ndarray | None = None
 
     # ------------------------------------------------------------------ voting
     def _bin(self, heading: np.ndarray | float) -> np.ndarray:
@@ -91,8 +92,9 @@ class LaneSupport:
 
     def finalize(self) -> None:
         """The most votes of a bin within the box window, divided by the cell's ``seen``."""
-        votes = maximum_filter(self.votes, size=(self.box, self.box, 1), mode="constant")
-        self._support = (votes / np.maximum(self.seen, 1.0)[..., None]).astype(np.float32)
+        seen = np.maximum(self.seen, 1.0)[..., None]
+        self._ratio = (self.votes / seen).astype(np.float32)  # unfiltered: where the seeds go
+        self._support = (maximum_filter(self.votes, size=(self.box, self.box, 1), mode="constant") / seen).astype(np.float32)
 
     @property
     def finalized(self) -> bool:
@@ -115,13 +117,14 @@ class LaneSupport:
         return float(self.values(np.array([[x, y]]), np.array([heading]))[0])
 
     def seeds(self, min_support: float, spacing: float, margin: float = 0.0) -> list[tuple[float, float, float]]:
-        """Start poses where the support peaks: every cell and bin with support >= ``min_support``
-        that is the maximum of its 3x3 cell window in its bin, strongest first, at the cell centre
-        with the bin's heading; a peak within ``spacing`` px of a stronger one of a bin within one
-        of its own is dropped, as is one within ``margin`` px of the image border."""
+        """Start poses where the votes peak: every cell and bin whose own vote fraction (votes /
+        seen, without the window) is >= ``min_support`` and the maximum of its 3x3 cell window in
+        its bin, strongest first, at the cell centre with the bin's heading; a peak within
+        ``spacing`` px of a stronger one of a bin within one of its own is dropped, as is one
+        within ``margin`` px of the image border."""
         if self._support is None:
             raise RuntimeError("finalize() the lane support first")
-        s = self._support
+        s = self._ratio
         padded = np.pad(s, ((1, 1), (1, 1), (0, 0)), constant_values=-1.0)
         local_max = np.ones(s.shape, dtype=bool)
         for dr in (-1, 0, 1):
