@@ -76,7 +76,8 @@ def test_oracle_maps_a_tile_and_writes_every_output(tile, tmp_path):
     assert json.loads((tmp_path / "map" / "summary.json").read_text())["nodes"] == summary["nodes"]
 
 
-def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path):
+@pytest.mark.parametrize("kill_at", [40, 240])  # while the grid poses vote (200 of them), while driving
+def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
     root, entry = tile
     gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
     image = load_aerial_image(root / entry["image"]).rgb
@@ -87,17 +88,20 @@ def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path):
     class Killed(Exception):
         pass
 
-    def kill_after(driven, queued):
-        if driven >= 40:
+    def kill_after(done, queued):  # done: poses voted + driven
+        if done >= kill_at:
             raise Killed
     state = tmp_path / "state.pkl"
     with pytest.raises(Killed):
         MapRun(image, OracleDriver(gt), config, state, {"image": "x"}).run(kill_after)
     saved = pickle.loads(state.read_bytes())
     resumed = MapRun(image, OracleDriver(gt), config, state, {"image": "x"})
-    assert resumed.resumed and 0 < len(resumed.driven) < len(full.driven)
-    assert [list(p) for p in resumed.queue] == saved["queue"] and len(saved["queue"]) > 0
-    assert resumed.graph.num_nodes == len(saved["graph"]["count"]) > 0
+    assert resumed.resumed and [list(p) for p in resumed.queue] == saved["queue"]
+    if kill_at < full.voted:
+        assert 0 < resumed.voted < full.voted and resumed.candidates and not resumed.driven
+    else:
+        assert resumed.voted == full.voted and 0 < len(resumed.driven) < len(full.driven) and resumed.queue
+        assert resumed.graph.num_nodes == len(saved["graph"]["count"]) > 0
     resumed.run()
     assert len(resumed.driven) == len(full.driven)
     assert sorted(resumed.graph.edges) == sorted(full.graph.edges)

@@ -53,26 +53,34 @@ def _on_lane_fraction(graph: nx.DiGraph) -> float:
     return float(np.mean(np.abs(xy[:, 1] - LANE_Y) <= 4.0))
 
 
+def _vote(support, pose, graph):
+    """``pose`` votes with the part of ``graph`` (image px) its ROI shows, as a prediction would."""
+    to_roi = _roi_affine(pose)
+    to_image = cv2.invertAffineTransform(to_roi)
+    support.add(to_image, graph_to_frame(crop_to_roi(graph_to_frame(graph, to_roi)), to_image))
+
+
 def test_support_is_high_where_poses_agree_and_seeds_lie_there():
     support = LaneSupport(400, 400, cell=8.0, bins=8, box=3)
     lane = _lane_graph()
-    for k in range(12):  # 12 poses see the lane; one more sees it too but predicts a lone path
-        support.add(cv2.invertAffineTransform(_roi_affine((100.0 + 10 * k, LANE_Y, 0.0))), lane)
-    lone = _lane_graph(100, 300, y=120.0)
-    support.add(cv2.invertAffineTransform(_roi_affine((100.0, 120.0, 0.0))), lone)
+    for k in range(12):  # 12 poses see the lane (and predict it); one more predicts a lone path
+        _vote(support, (100.0 + 10 * k, LANE_Y, 0.0), lane)
+    _vote(support, (250.0, 124.0, 0.0), _lane_graph(250, 400, y=124.0))
     support.finalize()
-    on = support.values(np.array([[150.0, LANE_Y], [250.0, LANE_Y]]), np.zeros(2))
-    against = support.values(np.array([[150.0, LANE_Y]]), np.array([math.pi]))
-    off = support.values(np.array([[150.0, 120.0], [150.0, 300.0]]), np.zeros(2))
-    assert np.all(on > 0.5) and against[0] == 0.0  # the other direction got no vote
-    assert 0 < off[0] < 0.2 and off[1] == 0.0
+    # at x = 250 px all 13 poses see both lanes: 12 predict the lane, 1 the lone path
+    on = support.values(np.array([[250.0, LANE_Y], [250.0, LANE_Y + 9]]), np.zeros(2))
+    against = support.values(np.array([[250.0, LANE_Y]]), np.array([math.pi]))
+    off = support.values(np.array([[250.0, 124.0], [250.0, 300.0]]), np.zeros(2))
+    assert np.allclose(on, 12 / 13)  # one cell off the lane is forgiven (the window)
+    assert against[0] == 0.0  # the other direction got no vote
+    assert off[0] == pytest.approx(1 / 13) and off[1] == 0.0
     seeds = support.seeds(min_support=0.3, spacing=16.0, margin=8.0)
-    assert seeds and all(abs(y - LANE_Y) <= 8 and h == 0.0 for _, y, h in seeds)
+    assert seeds and all(abs(y - LANE_Y) <= 4 and h == 0.0 for _, y, h in seeds)  # on the lane's cells
     xs = sorted(x for x, _, _ in seeds)
     assert np.all(np.diff(xs) >= 16.0)  # one seed per 16 px along the lane
     with pytest.raises(RuntimeError, match="finalised"):
         support.add(np.eye(2, 3), lane)
-    assert LaneSupport.from_state(support.state()).value(150.0, LANE_Y, 0.0) == pytest.approx(on[0])
+    assert LaneSupport.from_state(support.state()).value(250.0, LANE_Y, 0.0) == pytest.approx(on[0])
 
 
 def test_consensus_seeding_drops_what_only_one_pose_predicts():
@@ -80,16 +88,16 @@ def test_consensus_seeding_drops_what_only_one_pose_predicts():
     grid = MapRun(image, HallucinatingDriver(), MapConfig(seeding="grid", seed_spacing=64))
     grid.run()
     consensus = MapRun(image, HallucinatingDriver(),
-                       MapConfig(seed_spacing=64, seed_min_support=0.3, leaf_min_support=0.3))
+                       MapConfig(seed_spacing=64, seed_min_support=0.15, leaf_min_support=0.15))
     consensus.run()
     g, c = grid.graph.to_networkx(), consensus.graph.to_networkx()
     assert _on_lane_fraction(g) < 0.4  # every grid pose's hallucination is merged
     assert consensus.voted == 6 * 6 * 8 and consensus.seeds  # every grid pose voted
     assert _on_lane_fraction(c) > 0.9 and c.number_of_nodes() < g.number_of_nodes() / 3
     xs = [p[0] for _, p in c.nodes(data="pos") if abs(p[1] - LANE_Y) <= 4.0]
-    assert min(xs) < 60 and max(xs) > 340  # the lane is mapped across the image
+    assert min(xs) < 100 and max(xs) > 380  # the lane is mapped across most of the image
     pruned = MapRun(image, HallucinatingDriver(),
-                    MapConfig(seed_spacing=64, seed_min_support=0.3, leaf_min_support=0.3, keep_min_support=0.3))
+                    MapConfig(seed_spacing=64, seed_min_support=0.15, leaf_min_support=0.15, keep_min_support=0.15))
     pruned.run()
     assert _on_lane_fraction(pruned.graph.to_networkx()) == 1.0  # the seeds' own hallucinations dropped too
 
