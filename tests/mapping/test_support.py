@@ -28,7 +28,7 @@ def _lane_graph(x0=0.0, x1=400.0, step=10.0, y=LANE_Y):
 class HallucinatingDriver:
     """Like a successor model trained only at lane starts: from every pose it predicts the part of
     the true lane its ROI shows (when it looks along the lane) and, always, a confident 60 px
-    path straight ahead of the pose, wherever the pose is."""
+    path veering 30 degrees to the left ahead of the pose, wherever the pose is."""
 
     def __init__(self):
         self.lane = _lane_graph()
@@ -40,8 +40,8 @@ class HallucinatingDriver:
             if abs(math.remainder(pose[2], 2 * math.pi)) < math.pi / 3:  # looking along the lane
                 roi = nx.convert_node_labels_to_integers(crop_to_roi(graph_to_frame(self.lane, _roi_affine(pose))))
             k = roi.number_of_nodes()
-            for j, y in enumerate(np.arange(255.0, 190.0, -6.0)):  # ahead of the ego at (128, 255)
-                roi.add_node(k + j, pos=np.array([128.0, y]))
+            for j, t in enumerate(np.arange(0.0, 61.0, 6.0)):  # from the ego at (128, 255)
+                roi.add_node(k + j, pos=np.array([128.0 - 0.5 * t, 255.0 - 0.866 * t]))
                 if j:
                     roi.add_edge(k + j - 1, k + j)
             out.append(roi)
@@ -100,6 +100,20 @@ def test_consensus_seeding_drops_what_only_one_pose_predicts():
                     MapConfig(seed_spacing=64, seed_min_support=0.15, leaf_min_support=0.15, keep_min_support=0.15))
     pruned.run()
     assert _on_lane_fraction(pruned.graph.to_networkx()) == 1.0  # the seeds' own hallucinations dropped too
+
+
+def test_leaves_are_driven_on_only_where_the_support_holds():
+    image = np.zeros((400, 400, 3), np.uint8)
+    runs = {}
+    for leaf_min in (0.0, 0.15):  # merge every predicted node; only the leaf gate differs
+        run = MapRun(image, HallucinatingDriver(),
+                     MapConfig(seed_spacing=64, seed_min_support=0.15, leaf_min_support=leaf_min, keep_min_support=0.0))
+        run.run()
+        runs[leaf_min] = run
+    free, gated = runs[0.0], runs[0.15]
+    assert free.seeds == gated.seeds
+    assert len(gated.driven) < len(free.driven) - 5  # the hallucinations' leaves are not driven on
+    assert _on_lane_fraction(gated.graph.to_networkx()) > _on_lane_fraction(free.graph.to_networkx()) + 0.1
 
 
 def test_bad_seeding_settings_are_refused(tmp_path, capsys):
