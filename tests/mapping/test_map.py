@@ -44,6 +44,9 @@ def test_global_graph_fuses_within_radius_and_keeps_direction():
     g.merge(_path([(50, 0), (50, 0.5)]))  # a node never fuses with another of the same merge
     assert g.num_nodes == 6
     assert g.covered(13, 0, 0.0, 8.0, 0.5) and not g.covered(13, 0, math.pi, 8.0, 0.5)
+    end = GlobalGraph(merge_radius=6.0)
+    end.merge(_path([(0, 0), (13, 0)]))  # at its leaf the lane is mapped only behind the pose: go on
+    assert not end.covered(13, 0, 0.0, 16.0, 0.5) and end.covered(-2, 0, 0.0, 16.0, 0.5)
     crossing = g.merge(_path([(13, -13), (13, 1), (13, 15)]))  # crosses node 1 at 90 degrees
     assert crossing[1] != 1 and g.num_nodes == 9  # lanes crossing in a junction stay apart
     h = GlobalGraph.from_state(pickle.loads(pickle.dumps(g.state())))
