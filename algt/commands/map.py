@@ -4,11 +4,16 @@ from __future__ import annotations
 
 HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoJSON/overlay"
 DESCRIPTION = """\
-Drives the successor model over IMAGE (any size; resampled to the model's 0.15 m/px): from a
-grid of seed poses, each pose's rotated 512x512 context crop is predicted (batched), the
-successor graph is mapped back to the image and merged into one directed graph (nodes within
---merge-radius px fused, positions averaged); the new leaves become the next poses, until no
-pose is left or --max-poses were driven. A killed run resumes from DIR/map-state.pkl.
+Drives the successor model over IMAGE (any size; resampled to the model's 0.15 m/px): each
+pose's rotated 512x512 context crop is predicted (batched), the successor graph is mapped back
+to the image and merged into one directed graph (nodes within --merge-radius px fused,
+positions averaged); the new leaves become the next poses, until no pose is left or
+--max-poses were driven. Seeding (--seeding consensus, the default for a model): the poses of a grid
+(--seed-spacing px, --seed-headings each) are predicted first only to vote; the seeds are where
+their predictions agree (a lane support map, --seed-min-support), leaves are driven on and
+predicted paths kept only while that support holds (--leaf-min-support, --keep-min-support).
+--seeding grid (the default for --oracle) seeds every grid pose and merges every prediction
+whole. A killed run resumes from DIR/map-state.pkl.
 
 Writes DIR/full_lgp.pickle (the benchmark's Full-LGP format {city: {split: {tile_id: DiGraph}}},
 city pixels), DIR/graph.geojson (one directed LineString per edge; image pixels, or the CRS of a
@@ -42,9 +47,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-poses", type=int, default=20000, help="pose budget (default 20000)")
     parser.add_argument("--seed-spacing", type=int, default=96, help="seed grid spacing in px (default 96)")
     parser.add_argument("--seed-headings", type=int, default=8, help="headings per seed (default 8)")
-    parser.add_argument("--seeding", default="consensus", choices=("consensus", "grid"),
-                        help="consensus (default): the grid poses only vote; seeds where their predictions agree, "
-                             "predicted nodes without that agreement dropped. grid: every grid pose is a seed")
+    parser.add_argument("--seeding", default=None, choices=("consensus", "grid"),
+                        help="consensus (the default with --checkpoint): the grid poses only vote; seeds where "
+                             "their predictions agree, leaves and paths kept while they agree. grid (the default "
+                             "with --oracle, which predicts nothing off the lanes): every grid pose is a seed")
     parser.add_argument("--seed-min-support", type=float, default=0.05,
                         help="consensus: lane support of a seed (the fraction of the grid poses seeing a place "
                              "that predict a lane through it in that direction; default 0.05)")
@@ -88,7 +94,8 @@ def run(args) -> int:
     gt_image = gt_in_image_pixels(gt_city, tile) if gt_city is not None else None
     config = MapConfig(seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
                        merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
-                       seeding=args.seeding, seed_min_support=args.seed_min_support,
+                       seeding=args.seeding or ("grid" if args.oracle else "consensus"),
+                       seed_min_support=args.seed_min_support,
                        leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support)
     if args.oracle:
         driver = OracleDriver(gt_image)
