@@ -11,12 +11,12 @@ not near a pose already driven becomes a new pose, driven next (lanes are follow
 Seeding rules (``MapConfig.seeding``; algt has no seeding from an ego-lane regressor's mask yet,
 so these apply to every model):
 
-- ``"consensus"`` (default): candidate poses on a grid every ``seed_spacing`` px inside the image
+- ``"consensus"`` (the default; ``algt map --oracle`` defaults to ``"grid"``): candidate poses on a grid every ``seed_spacing`` px inside the image
   margin, ``seed_headings`` headings each (0, 45, 90, ... degrees), are predicted first, and only
   to vote: their successor graphs fill a :class:`~algt.mapping.support.LaneSupport` map (the
   fraction of the poses that see a place which predict a lane there in a direction). The seeds
-  are the peaks of that map with support >= ``seed_min_support`` (strongest first, one per
-  ``seed_nms_radius`` px and direction); a leaf is driven on only where the support in its
+  are the peaks of its vote fraction >= ``seed_min_support`` (:meth:`LaneSupport.seeds`:
+  strongest first, one per ``seed_nms_radius`` px and direction); a leaf is driven on only where the support in its
   direction is >= ``leaf_min_support``, and from every driven pose only the predicted nodes with
   support >= ``keep_min_support`` reached from a supported start through supported nodes are
   merged (each path cut where the support drops; 0: merge every node). A successor model predicts
@@ -78,8 +78,8 @@ class MapConfig:
     margin: int = 8  # poses closer than this to the image border are not driven
     revisit_radius: float = 20.0  # a pose this close to a driven one ...
     revisit_angle: float = 0.6  # ... with a heading this close is not driven again
-    covered_radius: float = 16.0  # a pose on a lane mapped already (a node this close with an
-    #                               outgoing edge within revisit_angle) is not driven
+    covered_radius: float = 16.0  # a pose on a lane mapped already (a node this close, not behind
+    #                               it, with an outgoing edge within revisit_angle) is not driven
     checkpoint_every: int = 4  # batches between state checkpoints
     seeding: str = "consensus"  # "consensus" or "grid" (module docstring)
     seed_min_support: float = 0.05  # consensus: a support peak this high is a seed
@@ -93,6 +93,9 @@ class MapConfig:
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
             raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
+        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "seed_nms_radius"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 class Driver(Protocol):

@@ -2,7 +2,7 @@
 
 A successor model trained only on poses at a lane start predicts confident paths from every pose,
 also from buildings or against the traffic, and its existence scores hardly tell those apart
-(measured on the demo model, ``bench/map_seeding.py``: ROC AUC 0.66-0.73 for the max score,
+(measured on the demo model, ``bench/map_seeding.py``: ROC AUC 0.43-0.71 for the max score,
 the number of paths, the first segment's angle or a second pose further along). What does
 separate them is agreement between poses: a real lane is predicted, in the same direction, from
 many poses that see it, a hallucinated path only from its own pose (AUC 0.79 per predicted

@@ -119,6 +119,8 @@ def test_leaves_are_driven_on_only_where_the_support_holds():
 def test_bad_seeding_settings_are_refused(tmp_path, capsys):
     with pytest.raises(ValueError, match="unknown seeding rule 'mask'"):
         MapConfig(seeding="mask")
+    with pytest.raises(ValueError, match="leaf_min_support must be >= 0"):
+        MapConfig(leaf_min_support=float("nan"))
     with pytest.raises(ValueError, match="cell > 0"):
         LaneSupport(100, 100, cell=0.0)
     image = tmp_path / "a.png"
