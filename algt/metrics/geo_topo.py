@@ -42,6 +42,7 @@ TOPO_RADIUS = 400.0  # pixels of accumulated path length
 TOPO_EVERY = 10  # a TOPO evaluation at every 10th accepted GEO match
 _BOUND = 4096  # the reference drops interpolated points outside [0, 4096)
 _REACH_CHUNK = 64  # sources per Dijkstra block in reach_sets (bounds memory)
+_TOPO_BLOCK_ENTRIES = 2 ** 27  # TOPO sources x points per block of reach sets (bools: 128 MiB)
 _VISIT_CACHE_ENTRIES = 2 ** 22  # memoised visit orders per point graph (8 bytes each: 32 MiB)
 
 
@@ -507,7 +508,6 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
         return {"geo_precision": 0.0, "geo_recall": 0.0, "topo_precision": nan, "topo_recall": nan}
 
     src_pred, src_gt = src_pred[::TOPO_EVERY], src_gt[::TOPO_EVERY]
-    reach_pred, reach_gt = reach_sets([pg_pred, pg_gt], [src_pred, src_gt])
     # inner matches: squared distance, then GT point, then pred point
     inner = np.lexsort((i, j, r))
     ii, jj, rr = i[inner], j[inner], r[inner]
@@ -516,6 +516,28 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
     cache: dict[bytes, tuple[float, float] | None] = {}
     tree_ranks: dict[bytes, np.ndarray] = {}
     ps, rs = [], []
+    # the reach sets of a block of sources at a time: (sources x points) bools, bounded memory
+    block = max(1, _TOPO_BLOCK_ENTRIES // (n_pred + n_gt))
+    for b0 in range(0, len(src_pred), block):
+        _topo_block(src_pred[b0:b0 + block], src_gt[b0:b0 + block], pg_pred, pg_gt, (i, j, r), (ii, jj, rr),
+                    by_pred, by_pred_inner, cache, tree_ranks, ps, rs)
+    return {
+        "geo_precision": geo_precision,
+        "geo_recall": geo_recall,
+        # np.mean's arithmetic, without its overhead
+        "topo_precision": float(geo_precision * (np.add.reduce(np.array(ps)) / len(ps))),
+        "topo_recall": float(geo_recall * (np.add.reduce(np.array(rs)) / len(rs))),
+    }
+
+
+def _topo_block(src_pred, src_gt, pg_pred, pg_gt, pairs, inner_pairs, by_pred, by_pred_inner, cache, tree_ranks,
+                ps, rs) -> None:
+    """The TOPO (precision, recall) of each source pair of a block, appended to ``ps`` / ``rs``
+    (``cache`` / ``tree_ranks`` are shared by every block of one evaluation)."""
+    i, j, r = pairs
+    ii, jj, rr = inner_pairs
+    n_pred, n_gt = pg_pred.num_points, pg_gt.num_points
+    reach_pred, reach_gt = reach_sets([pg_pred, pg_gt], [src_pred, src_gt])
     sizes = zip(reach_pred.sum(axis=1).tolist(), reach_gt.sum(axis=1).tolist())
     keys = np.concatenate([np.packbits(reach_pred, axis=1), np.packbits(reach_gt, axis=1)], axis=1)
     for row, (n_set_pred, n_set_gt) in enumerate(sizes):
@@ -552,10 +574,3 @@ def geo_topo_metrics(gt: GraphArrays, pred: GraphArrays) -> dict[str, float]:
             result = (count / n_set_pred, count / n_set_gt)
         ps.append(result[0])
         rs.append(result[1])
-    return {
-        "geo_precision": geo_precision,
-        "geo_recall": geo_recall,
-        # np.mean's arithmetic, without its overhead
-        "topo_precision": float(geo_precision * (np.add.reduce(np.array(ps)) / len(ps))),
-        "topo_recall": float(geo_recall * (np.add.reduce(np.array(rs)) / len(rs))),
-    }

@@ -96,3 +96,38 @@ def test_densify_many_keeps_graphs_apart():
         assert np.array_equal(pg.xy, ref.xy) and np.array_equal(pg.segments, ref.segments)
     assert np.array_equal(out[3].segments, single.segments)
     assert np.allclose(out[3].xy, single.xy + 3.0, atol=1.0)
+
+
+def test_topo_in_blocks_of_sources_is_the_same_as_in_one():
+    """TOPO's reach sets are computed for a block of sources at a time (bounded memory); the
+    blocks change nothing, also with cycles and ties."""
+    import algt.metrics.geo_topo as geo_topo
+    from algt.metrics import GraphArrays
+
+    rng = np.random.default_rng(3)
+    pos, edges = [], []
+    for k in range(4):  # two horizontal and two vertical lanes crossing: a graph with cycles
+        start = len(pos)
+        for t in range(0, 300, 9):
+            pos.append([t, 60 + 150 * k] if k < 2 else [60 + 150 * (k - 2), t])
+        edges += [[start + q, start + q + 1] for q in range(len(pos) - start - 1)]
+    pos = np.array(pos, dtype=np.float64)
+    gt = GraphArrays(pos, np.array(edges))
+    pred = GraphArrays(np.round(pos + rng.normal(0, 2.0, pos.shape)), np.array(edges[::2] + [[0, 40], [35, 80]]))
+    whole = geo_topo.geo_topo_metrics(gt, pred)
+    calls = []
+    original = geo_topo.reach_sets
+
+    def counting(graphs, sources):
+        calls.append(len(sources[0]))
+        return original(graphs, sources)
+
+    saved = geo_topo._TOPO_BLOCK_ENTRIES
+    try:
+        geo_topo.reach_sets = counting
+        geo_topo._TOPO_BLOCK_ENTRIES = 3 * (len(pos) * 8)  # a few sources per block
+        blocked = geo_topo.geo_topo_metrics(gt, pred)
+    finally:
+        geo_topo.reach_sets, geo_topo._TOPO_BLOCK_ENTRIES = original, saved
+    assert len(calls) > 3 and whole["topo_precision"] > 0
+    assert blocked == whole
