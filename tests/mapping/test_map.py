@@ -131,7 +131,7 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
     root, entry = tile
     out = tmp_path / "m"
     assert main(["map", str(root / entry["image"]), "--checkpoint", str(checkpoint), "--out", str(out),
-                 "--max-poses", "24", "--gt", str(root / ANNOTATIONS_FILE), "--no-progress"]) == 0
+                 "--max-poses", "24", "--seeding", "grid", "--gt", str(root / ANNOTATIONS_FILE), "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "GEO Precision" in printed and "APLS (all edges)" in printed
     summary = json.loads((out / "summary.json").read_text())
@@ -142,6 +142,7 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
                  "--gsd", "0.3", "--max-poses", "8", "--no-progress"]) == 0
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["model_size_px"] == [512, 512] and summary["tile_id"] == "map_0_0_0"
+    assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8  # the default
 
 
 def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
