@@ -44,6 +44,9 @@ def test_global_graph_fuses_within_radius_and_keeps_direction():
     g.merge(_path([(50, 0), (50, 0.5)]))  # a node never fuses with another of the same merge
     assert g.num_nodes == 6
     assert g.covered(13, 0, 0.0, 8.0, 0.5) and not g.covered(13, 0, math.pi, 8.0, 0.5)
+    end = GlobalGraph(merge_radius=6.0)
+    end.merge(_path([(0, 0), (13, 0)]))  # at its leaf the lane is mapped only behind the pose: go on
+    assert not end.covered(13, 0, 0.0, 16.0, 0.5) and end.covered(-2, 0, 0.0, 16.0, 0.5)
     crossing = g.merge(_path([(13, -13), (13, 1), (13, 15)]))  # crosses node 1 at 90 degrees
     assert crossing[1] != 1 and g.num_nodes == 9  # lanes crossing in a junction stay apart
     h = GlobalGraph.from_state(pickle.loads(pickle.dumps(g.state())))
@@ -76,7 +79,8 @@ def test_oracle_maps_a_tile_and_writes_every_output(tile, tmp_path):
     assert json.loads((tmp_path / "map" / "summary.json").read_text())["nodes"] == summary["nodes"]
 
 
-def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path):
+@pytest.mark.parametrize("kill_at", [40, 240])  # while the grid poses vote (200 of them), while driving
+def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
     root, entry = tile
     gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
     image = load_aerial_image(root / entry["image"]).rgb
@@ -87,17 +91,20 @@ def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path):
     class Killed(Exception):
         pass
 
-    def kill_after(driven, queued):
-        if driven >= 40:
+    def kill_after(done, queued):  # done: poses voted + driven
+        if done >= kill_at:
             raise Killed
     state = tmp_path / "state.pkl"
     with pytest.raises(Killed):
         MapRun(image, OracleDriver(gt), config, state, {"image": "x"}).run(kill_after)
     saved = pickle.loads(state.read_bytes())
     resumed = MapRun(image, OracleDriver(gt), config, state, {"image": "x"})
-    assert resumed.resumed and 0 < len(resumed.driven) < len(full.driven)
-    assert [list(p) for p in resumed.queue] == saved["queue"] and len(saved["queue"]) > 0
-    assert resumed.graph.num_nodes == len(saved["graph"]["count"]) > 0
+    assert resumed.resumed and [list(p) for p in resumed.queue] == saved["queue"]
+    if kill_at < full.voted:
+        assert 0 < resumed.voted < full.voted and resumed.candidates and not resumed.driven
+    else:
+        assert resumed.voted == full.voted and 0 < len(resumed.driven) < len(full.driven) and resumed.queue
+        assert resumed.graph.num_nodes == len(saved["graph"]["count"]) > 0
     resumed.run()
     assert len(resumed.driven) == len(full.driven)
     assert sorted(resumed.graph.edges) == sorted(full.graph.edges)
@@ -124,7 +131,7 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
     root, entry = tile
     out = tmp_path / "m"
     assert main(["map", str(root / entry["image"]), "--checkpoint", str(checkpoint), "--out", str(out),
-                 "--max-poses", "24", "--gt", str(root / ANNOTATIONS_FILE), "--no-progress"]) == 0
+                 "--max-poses", "24", "--seeding", "grid", "--gt", str(root / ANNOTATIONS_FILE), "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "GEO Precision" in printed and "APLS (all edges)" in printed
     summary = json.loads((out / "summary.json").read_text())
@@ -135,6 +142,7 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
                  "--gsd", "0.3", "--max-poses", "8", "--no-progress"]) == 0
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["model_size_px"] == [512, 512] and summary["tile_id"] == "map_0_0_0"
+    assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8  # the default
 
 
 def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
