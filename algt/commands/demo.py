@@ -18,7 +18,7 @@ official UrbanLaneGraph metrics and writes a report directory:
   data/                the generated samples (reused when the command is run again)
 
 examples:
-  algt demo                       # full demo, about 17 minutes on 2 cores
+  algt demo                       # full demo, about 18 minutes on 2 cores
   algt demo --quick               # about 4 minutes, smaller and weaker: a first look
   algt demo --out runs/demo2 train.lr=3e-4     # config overrides as for 'algt train'
 """
