@@ -125,12 +125,7 @@ class LaneSupport:
         if self._support is None:
             raise RuntimeError("finalize() the lane support first")
         s = self._ratio
-        padded = np.pad(s, ((1, 1), (1, 1), (0, 0)), constant_values=-1.0)
-        local_max = np.ones(s.shape, dtype=bool)
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if dr or dc:
-                    local_max &= s >= padded[1 + dr:1 + dr + s.shape[0], 1 + dc:1 + dc + s.shape[1]]
+        local_max = s >= maximum_filter(s, size=(3, 3, 1), mode="constant", cval=-1.0)
         rows, cols, bins = np.nonzero(local_max & (s >= min_support))
         order = np.lexsort((bins, cols, rows, -s[rows, cols, bins]))  # strongest first, ties by position
         kept: list[tuple[float, float, float]] = []
