@@ -48,6 +48,10 @@ mask_head           False            a light dense head predicting the lane mask
 query_groups        1                Group DETR: G sets of n_Q queries trained side by side (one-to-
                                      one matching within each, self-attention within each); only
                                      group 0 is decoded at inference (1: the method)
+refine_points       False            the last layer's polyline points moved by an offset read from
+                                     the backbone's fine feature maps around each point
+                                     (``algt.models.refine``; efficientnet_lite0); the unrefined
+                                     points are then one more auxiliary output
 =================== ================ ===========================================================
 
 ``loss:`` section (``LOSS_DEFAULTS``): ``alpha`` 5.0 (control-point L1 in the matching cost,
@@ -118,6 +122,7 @@ MODEL_DEFAULTS = {
     "exist_features": "query",
     "query_groups": 1,
     "mask_head": False,
+    "refine_points": False,
 }
 
 LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": None, "match_beta": None,
@@ -153,12 +158,15 @@ def build_model(cfg: dict | None = None):
     for key in ("input_crop", "input_size", "feature_size"):
         if cfg[key] is not None and (not isinstance(cfg[key], int) or cfg[key] < 1):
             raise ValueError(f"model.{key} must be a positive integer or null, got {cfg[key]!r}")
+    if cfg["refine_points"] and cfg["representation"] != "polyline":
+        raise ValueError("model.refine_points moves points on the path: it needs representation: polyline "
+                         "(a Bézier's control points lie off the curve)")
     return ALGT(backbone.build(cfg), transformer.build(cfg), position_encoding.build(cfg),
                 num_queries=cfg["num_queries"], num_control_points=num_control_points(cfg),
                 input_size=cfg["input_size"], feature_size=cfg["feature_size"], input_crop=cfg["input_crop"],
                 aux_loss=bool(cfg["aux_loss"]), anchors=anchor_points(cfg["anchors"], cfg["num_queries"]),
                 exist_features=cfg["exist_features"], query_groups=cfg["query_groups"],
-                mask_head=bool(cfg["mask_head"]))
+                mask_head=bool(cfg["mask_head"]), refine_points=bool(cfg["refine_points"]))
 
 
 def build_criterion(cfg: dict | None = None):

@@ -43,6 +43,7 @@ from algt.graph.representation import Representation
 from algt.models.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
 from algt.models.anchors import reference_paths
 from algt.models.position_encoding import PositionEncodingSine, encode_points
+from algt.models.refine import PointRefiner
 from algt.models.transformer import Transformer
 
 __all__ = ["ALGT", "PostProcess"]
@@ -53,7 +54,7 @@ class ALGT(nn.Module):
                  num_queries: int = 10, num_control_points: int = 20, input_size: int | None = None,
                  feature_size: int | None = None, input_crop: int | None = None, aux_loss: bool = False,
                  anchors: torch.Tensor | None = None, exist_features: str = "query", query_groups: int = 1,
-                 mask_head: bool = False):
+                 mask_head: bool = False, refine_points: bool = False):
         super().__init__()
         dim = transformer.decoder_norm.normalized_shape[0]
         self.backbone = backbone
@@ -91,6 +92,7 @@ class ALGT(nn.Module):
         if mask_head and backbone.regressor is not None:
             raise ValueError("model.mask_head is for backbones without the ego-lane regressor (which predicts the masks)")
         self.mask_head = MaskHead(dim) if mask_head else None
+        self.refiner = PointRefiner(backbone.fine_channels, dim, num_control_points) if refine_points else None
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self._regressor_trainable = True
@@ -109,8 +111,10 @@ class ALGT(nn.Module):
         return (model_view(images, self.input_crop, self.input_size) - self.mean) / self.std
 
     def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        out = self.backbone(self._prepare(images))
+        x = self._prepare(images)
+        out = self.backbone(x, return_fine=True) if self.refiner is not None else self.backbone(x)
         features = out.pop("features")
+        fine_features = out.pop("fine_features", None)
         if self.feature_size and tuple(features.shape[-2:]) != (self.feature_size, self.feature_size):
             features = F.adaptive_avg_pool2d(features, self.feature_size)
         src = self.input_proj(features)  # (B, c, h, w)
@@ -137,6 +141,11 @@ class ALGT(nn.Module):
         if self.has_anchors:
             points = points + self.reference_logits.to(points).repeat(groups, 1, 1)
         points = points.sigmoid()
+        unrefined = None
+        if self.refiner is not None:  # the last layer's points moved by the fine features
+            unrefined = points[-1]
+            refined = self.refiner(fine_features, hs[-1], self._roi_to_grid(unrefined))
+            points = torch.cat([points[:-1], self._grid_to_roi(refined).clamp(0, 1).unsqueeze(0)])
         if self.exist_features == "path":
             hs = torch.cat([hs, self._sample_along(src, points.detach()).mean(-1)], dim=-1)
         elif self.exist_features == "mask":  # the ego-lane probability under each of the path's points
@@ -151,15 +160,25 @@ class ALGT(nn.Module):
         if aux:
             out["aux_outputs"] = [{"pred_logits": a, "pred_points": b, **extra}
                                   for a, b in zip(logits[:-1], points[:-1])]
+        if self.refiner is not None and self.training:  # the decoder's own last-layer points stay supervised
+            out.setdefault("aux_outputs", []).append({"pred_logits": logits[-1], "pred_points": unrefined, **extra})
         return out
+
+    def _roi_to_grid(self, points: torch.Tensor) -> torch.Tensor:
+        """Normalised ROI coordinates (..., 2) -> grid_sample's [-1, 1] over the model's view (the central
+        ``input_crop`` px of the 512 px context, whose centre is the ROI's; align_corners=False)."""
+        crop = min(self.input_crop or CONTEXT_SIZE, CONTEXT_SIZE)
+        return ((points * ROI_SIZE + ROI_OFFSET - (CONTEXT_SIZE - crop) / 2) / crop) * 2 - 1
+
+    def _grid_to_roi(self, grid: torch.Tensor) -> torch.Tensor:
+        crop = min(self.input_crop or CONTEXT_SIZE, CONTEXT_SIZE)
+        return ((grid + 1) / 2 * crop + (CONTEXT_SIZE - crop) / 2 - ROI_OFFSET) / ROI_SIZE
 
     def _sample_along(self, grid_map: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
         """``grid_map`` (B, C, h, w) over the model's view, sampled (bilinear) at ``points`` (L, B, Q, n, 2),
         normalised ROI coordinates -> (L, B, Q, C, n). The map covers the model's view: the central
         ``input_crop`` px of the 512 px context, whose centre is the ROI's."""
-        crop = min(self.input_crop or CONTEXT_SIZE, CONTEXT_SIZE)
-        # ROI fraction -> context px -> fraction of the view -> grid_sample's [-1, 1]
-        grid = ((points * ROI_SIZE + ROI_OFFSET - (CONTEXT_SIZE - crop) / 2) / crop) * 2 - 1
+        grid = self._roi_to_grid(points)
         layers, batch, queries, n, _ = grid.shape
         grid = grid.permute(1, 0, 2, 3, 4).reshape(batch, layers * queries * n, 1, 2).to(grid_map.dtype)
         sampled = F.grid_sample(grid_map, grid, mode="bilinear", padding_mode="border", align_corners=False)

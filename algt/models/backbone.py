@@ -53,9 +53,12 @@ _REGISTRY: dict[str, Callable[..., "Backbone"]] = {}
 
 
 class Backbone(nn.Module):
-    """Base: ``num_channels`` and ``regressor`` (an EgoLaneRegressor or None)."""
+    """Base: ``num_channels``, ``regressor`` (an EgoLaneRegressor or None) and ``fine_channels``:
+    the channels of the early, fine feature maps the backbone returns as ``fine_features`` (a list,
+    finest first) when called with ``return_fine=True``; () where it has none to give."""
 
     num_channels: int
+    fine_channels: tuple[int, ...] = ()
 
     def __init__(self):
         super().__init__()
@@ -118,8 +121,15 @@ class EfficientNetLite0Backbone(Backbone):
         self.register_buffer("scale", 2 * std, persistent=False)
         self.register_buffer("shift", 2 * mean - 1, persistent=False)
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"features": self.body(x * self.scale + self.shift)}
+    @property
+    def fine_channels(self) -> tuple[int, ...]:
+        return self.body.fine_channels
+
+    def forward(self, x: torch.Tensor, return_fine: bool = False) -> dict[str, torch.Tensor]:
+        if not return_fine:
+            return {"features": self.body(x * self.scale + self.shift)}
+        features, fine = self.body(x * self.scale + self.shift, return_fine=True)
+        return {"features": features, "fine_features": fine}
 
 
 class FusedBackbone(Backbone):

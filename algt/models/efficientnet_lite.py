@@ -69,6 +69,7 @@ class EfficientNetLite0(nn.Module):
     """
 
     num_channels = 1280
+    fine_channels = (LITE0_STAGES[1][3], LITE0_STAGES[2][3])  # the outputs of stages 2 and 3: strides 4 and 8
 
     def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32, frozen_stages: int = -1):
         super().__init__()
@@ -87,6 +88,8 @@ class EfficientNetLite0(nn.Module):
                 blocks.append(MBConv(cin, cout, expand, kernel, stride if i == 0 else 1))
                 cin = cout
         self._blocks = nn.ModuleList(blocks)
+        ends = [sum(stage[4] for stage in LITE0_STAGES[:s + 1]) - 1 for s in range(len(LITE0_STAGES))]
+        self.fine_blocks = (ends[1], ends[2])
         self._conv_head = SameConv2d(cin, self.num_channels, 1, bias=False)
         self._bn1 = nn.BatchNorm2d(self.num_channels, eps=BN_EPS)
         if pretrained or weights_path is not None:
@@ -105,11 +108,17 @@ class EfficientNetLite0(nn.Module):
             module.eval()
         return self
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, return_fine: bool = False):
+        """-> features, or (features, [stage-2 output (B, 24, H/4, W/4), stage-3 output (B, 40, H/8, W/8)])
+        with ``return_fine``."""
         x = F.relu6(self._bn0(self._conv_stem(x)))
-        for block in self._blocks:
+        fine = []
+        for i, block in enumerate(self._blocks):
             x = block(x)
-        return F.relu6(self._bn1(self._conv_head(x)))
+            if i in self.fine_blocks:
+                fine.append(x)
+        features = F.relu6(self._bn1(self._conv_head(x)))
+        return (features, fine) if return_fine else features
 
 
 def lite0_weights_file() -> str:
