@@ -31,6 +31,7 @@ model:
   aux_loss: true
   mask_head: true         # dense lane masks from the encoder output (README "Learning": APLS 0.46 -> 0.56 at 1000 steps)
   exist_features: mask    # existence also reads the predicted ego-lane mask under the query's path
+  refine_points: true     # each point moved by an offset read from the backbone's stride-4/8 maps (README "Learning")
 # alpha 50: the control points are in [0, 1] of the ROI, so their MSE is small next to the BCE
 # match_alpha 2: the summed L1 cost then weighs about as much as the existence term (alpha 50 would
 # make the matching purely geometric, and near-duplicate queries would swap the GT between steps)

@@ -78,3 +78,12 @@ def test_the_mask_variant_adds_only_the_mask_head_to_the_resnet50_row():
     assert cfg["model"]["mask_head"] is True and cfg["model"]["exist_features"] == "mask"
     assert [s["steps"] for s in cfg["stages"]] == [s["steps"] for s in row["stages"]]
     assert cfg["stages"][0]["losses"] == {"mask_weight": 1.0}
+
+
+def test_the_refine_variant_adds_only_the_point_refinement_to_the_mask_variant():
+    cfg, mask = _cfg("backbone-resnet50+mask+refine.yaml"), _cfg("backbone-resnet50+mask.yaml")
+    assert _diff(cfg, mask) == {"model.refine_points"} and cfg["model"]["refine_points"] is True
+    from algt.models import build_model
+
+    model = build_model({**cfg["model"], "pretrained": False})
+    assert [p.in_channels for p in model.refiner.project] == [256, 512]  # ResNet-50 layer1, layer2

@@ -50,7 +50,7 @@ query_groups        1                Group DETR: G sets of n_Q queries trained s
                                      group 0 is decoded at inference (1: the method)
 refine_points       False            the last layer's polyline points moved by an offset read from
                                      the backbone's fine feature maps around each point
-                                     (``algt.models.refine``; efficientnet_lite0); the unrefined
+                                     (``algt.models.refine``; efficientnet_lite0, resnet*); the unrefined
                                      points are then one more auxiliary output
 =================== ================ ===========================================================
 

@@ -79,9 +79,18 @@ class ResNetBackbone(Backbone):
     def __init__(self, name: str, pretrained: bool = False, weights_path=None):
         super().__init__()
         self.body, self.num_channels = resnet_trunk(name, 32, 3, pretrained, weights_path)
+        # layer1 and layer2 outputs (strides 4 and 8): 64/128 channels (ResNet-18/34), 256/512 (bottleneck)
+        self.fine_channels = (self.num_channels // 8, self.num_channels // 4)
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"features": self.body(x)}
+    def forward(self, x: torch.Tensor, return_fine: bool = False) -> dict[str, torch.Tensor]:
+        if not return_fine:
+            return {"features": self.body(x)}
+        fine = []
+        for name, module in self.body.named_children():
+            x = module(x)
+            if name in ("layer1", "layer2"):
+                fine.append(x)
+        return {"features": x, "fine_features": fine}
 
 
 class ViTBackbone(Backbone):

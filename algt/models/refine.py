@@ -33,7 +33,7 @@ class PointRefiner(nn.Module):
                  window: int = 3, max_shift: float = 0.0625):
         super().__init__()
         if not fine_channels:
-            raise ValueError("model.refine_points needs a backbone with fine feature maps (efficientnet_lite0)")
+            raise ValueError("model.refine_points needs a backbone with fine feature maps (efficientnet_lite0, resnet18/50)")
         self.project = nn.ModuleList(nn.Conv2d(c, width, 1) for c in fine_channels)
         self.fuse = nn.Sequential(nn.ReLU(inplace=True), nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True))
         steps = torch.arange(window, dtype=torch.float32) - (window - 1) / 2

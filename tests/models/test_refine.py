@@ -17,7 +17,10 @@ def test_lite0_returns_its_stride_4_and_8_maps_as_fine_features():
     assert [tuple(f.shape) for f in out["fine_features"]] == [(2, 24, 16, 16), (2, 40, 8, 8)]
     assert net.fine_channels == (24, 40)
     assert torch.equal(out["features"], net(x)["features"])  # the same features either way
-    assert create_backbone("resnet18").fine_channels == ()
+    resnet = create_backbone("resnet18").eval()  # layer1 and layer2
+    assert [tuple(f.shape) for f in resnet(x, return_fine=True)["fine_features"]] == [(2, 64, 16, 16), (2, 128, 8, 8)]
+    assert resnet.fine_channels == (64, 128)
+    assert create_backbone("pspnet-r18").fine_channels == ()
 
 
 def test_refiner_starts_as_the_identity_and_its_shift_is_bounded():
@@ -84,4 +87,4 @@ def test_refine_points_refuses_what_it_cannot_refine():
     with pytest.raises(ValueError, match="polyline"):
         build_model({**LITE, "representation": "bezier", "points": 3})
     with pytest.raises(ValueError, match="fine feature maps"):
-        build_model({**LITE, "backbone": "resnet18", "output_stride": None, "frozen_stages": None})
+        build_model({**LITE, "backbone": "pspnet-r18", "frozen_stages": None})
