@@ -19,6 +19,8 @@ traffic, which the real data never shows.
 
 from __future__ import annotations
 
+import math
+
 import os
 from typing import Iterator, Mapping
 
@@ -33,7 +35,7 @@ from algt.graph.paths import graph_paths_points
 from algt.graph.representation import Representation
 
 __all__ = ["sample_to_item", "SampleDirDataset", "SyntheticStream", "StepBatchSampler",
-           "augment_image", "collate_fn", "city_of"]
+           "augment_image", "rotate_hue", "collate_fn", "city_of"]
 
 _MIX = 0x9E3779B97F4A7C15  # odd 64-bit constant: mixes (seed, position) into one seed
 
@@ -50,6 +52,23 @@ def city_of(sample_id: str) -> str:
     return sample_id.split("_", 1)[0]
 
 
+# RGB <-> YIQ (NTSC): a hue shift is a rotation of the (I, Q) chroma plane about the luma axis Y
+_RGB_TO_YIQ = np.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
+_YIQ_TO_RGB = np.linalg.inv(_RGB_TO_YIQ)
+
+
+def rotate_hue(image: torch.Tensor, shift: float) -> torch.Tensor:
+    """(3, H, W) RGB in [0, 1] with its hue turned by ``shift`` of the hue circle (-0.5 .. 0.5), in
+    the direction of torchvision's ``adjust_hue`` (red towards green for shift > 0): one 3x3 colour
+    matrix, the chroma plane of YIQ rotated about the luma axis, so luma and greys are kept. Not
+    the HSV shift of ``adjust_hue`` (whose round trip through HSV was half of the augmentation's
+    time on a CPU): the same jitter, in another colour space."""
+    c, s = math.cos(2 * math.pi * shift), math.sin(2 * math.pi * shift)
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
+    matrix = torch.from_numpy((_YIQ_TO_RGB @ rotation @ _RGB_TO_YIQ).astype(np.float32))
+    return torch.einsum("ij,jhw->ihw", matrix, image).clamp_(0.0, 1.0)
+
+
 def augment_image(image: torch.Tensor, cfg: Mapping, rng: np.random.Generator) -> torch.Tensor:
     """Photometric augmentation of (3, H, W) float [0, 1]: colour jitter, blur, noise."""
     import torchvision.transforms.functional as TF
@@ -61,13 +80,13 @@ def augment_image(image: torch.Tensor, cfg: Mapping, rng: np.random.Generator) -
     image = TF.adjust_contrast(image, factor(cfg["contrast"]))
     image = TF.adjust_saturation(image, factor(cfg["saturation"]))
     if cfg["hue"] > 0:
-        image = TF.adjust_hue(image, float(rng.uniform(-cfg["hue"], cfg["hue"])))
+        image = rotate_hue(image, float(rng.uniform(-cfg["hue"], cfg["hue"])))
     if rng.random() < cfg["blur_prob"] and cfg["blur_sigma"] > 0:
         sigma = float(rng.uniform(0.1, cfg["blur_sigma"]))
         image = TF.gaussian_blur(image, kernel_size=2 * int(np.ceil(3 * sigma)) + 1, sigma=sigma)
     if cfg["noise_std"] > 0:
-        noise = rng.normal(0.0, cfg["noise_std"], size=image.shape).astype(np.float32)
-        image = image + torch.from_numpy(noise)
+        noise = rng.standard_normal(size=image.shape, dtype=np.float32)
+        image = image + cfg["noise_std"] * torch.from_numpy(noise)
     return image.clamp_(0.0, 1.0)
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from algt.data.dataset import SampleDirDataset, StepBatchSampler, augment_image, collate_fn, sample_to_item
+from algt.data.dataset import SampleDirDataset, StepBatchSampler, augment_image, collate_fn, rotate_hue, sample_to_item
 from algt.data.sample import FILE_KINDS
 from algt.graph.curves import to_pixels
 from algt.graph.paths import graph_paths_points
@@ -131,3 +131,24 @@ def test_synthetic_stream_batches_depend_only_on_seed_rank_and_step():
     loader = torch.utils.data.DataLoader(SyntheticStream(5, "eval", batch_size=2), batch_size=None, num_workers=2)
     with pytest.raises(ValueError, match="num_workers"):
         next(iter(loader))
+
+
+def test_rotate_hue_turns_the_chroma_and_keeps_luma_and_greys():
+    import torchvision.transforms.functional as TF
+
+    torch.manual_seed(0)
+    image = 0.3 + 0.4 * torch.rand(3, 8, 8)  # mid colours: nothing clipped by a small turn
+    luma = torch.tensor([0.299, 0.587, 0.114])
+    for shift in (0.02, -0.05):
+        turned = rotate_hue(image, shift)
+        assert torch.allclose(torch.einsum("c,chw->hw", luma, turned), torch.einsum("c,chw->hw", luma, image), atol=1e-5)
+        assert (turned - image).abs().mean() > 0.005
+    assert torch.allclose(rotate_hue(image, 0.0), image, atol=1e-6)
+    assert torch.allclose(rotate_hue(image, 0.5), rotate_hue(image, -0.5), atol=1e-5)  # the same half turn
+    grey = torch.full((3, 4, 4), 0.4)
+    assert torch.allclose(rotate_hue(grey, 0.1), grey, atol=1e-6)
+    red = torch.tensor([0.7, 0.3, 0.3]).view(3, 1, 1).expand(3, 2, 2).clone()
+    for shift in (0.03, -0.03):  # the direction of torchvision's adjust_hue: red -> yellow (green up) for shift > 0
+        ours, theirs = rotate_hue(red, shift), TF.adjust_hue(red, shift)
+        assert torch.sign(ours[1] - ours[2]).equal(torch.sign(theirs[1] - theirs[2]))
+        assert (torch.sign(ours[1] - ours[2]) == (1 if shift > 0 else -1)).all()
