@@ -1,4 +1,4 @@
-# The demo (algt demo): about 18 minutes on a 2-core CPU (data included) on the synthetic dataset.
+# The demo (algt demo): about 19 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
 # tokens), a (n_enc, n_dec, c, n_Q) = (2, 2, 128, 20) path predictor with DETR's auxiliary losses
@@ -6,7 +6,8 @@
 # ego to a point on the ROI border, and the matching follows the anchors, so the existence head gets
 # a stable target; README "Learning"), a mask head (the lane masks predicted densely from the
 # encoder output, the cheap stand-in for the method's ego-lane regressor: the stacked PSPNet
-# regressor costs ~3x per step on a CPU), polyline-20, one path stage. Items (image + both lane
+# regressor costs ~3x per step on a CPU), point refinement (each polyline point moved by an offset read
+# from the backbone's stride-4/8 maps around it, algt.models.refine), polyline-20, one path stage. Items (image + both lane
 # masks) are made in the model's view and cached in memory, and the weights are channels-last:
 # ~3.5 steps/s of batch 8 on 2 cores after the first epoch (measured 2026-12-16).
 #   algt demo                                     (generates data/, trains, predicts, reports)
@@ -38,9 +39,10 @@ model:
 # match_anchor 3: plus the distance from a GT path's end to each query's anchor
 # mask_weight 1: the BCE of each lane mask of the mask head (context lanes, ego lanes), at 32x32
 loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor: 3.0}
-# p_min 0.3, d_max 8: the best APLS of p_min 0.2-0.4 x d_max 8/10 on a tuning split (seed 100) that
-# plays no part in the reported figures (bench/diagnose_existence.py, README)
-postprocess: {p_min: 0.3, d_max: 8.0, curve_samples: 20}
+# p_min 0.35, d_max 8, chosen on a tuning split (seed 100) that plays no part in the reported figures
+# (bench/diagnose_existence.py, README): d_max 8 the best of 8/10; of p_min 0.2-0.4, 0.3 has the best
+# APLS (0.715) but misses GEO precision 0.60 (0.599), 0.35 meets every demo target there (APLS 0.704)
+postprocess: {p_min: 0.35, d_max: 8.0, curve_samples: 20}
 data:
   batch_size: 8
   num_workers: 0
