@@ -39,12 +39,12 @@ model:
 # match_anchor 3: plus the distance from a GT path's end to each query's anchor
 # mask_weight 1: the BCE of each lane mask of the mask head (context lanes, ego lanes), at 32x32
 loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor: 3.0}
-# p_min 0.45, d_max 10, aggregation divergence (splits placed where the paths part, algt.graph.aggregate):
-# chosen on a tuning split (seed 100) that plays no part in the reported figures: of p_min 0.25-0.45 x
-# d_max 6-12 x nearest/divergence (bench/diagnose_existence.py, README "Learning"), the setting whose
-# smallest margin over the demo targets is largest (GEO 0.608/0.606, APLS 0.679, SDA@50 0.520 there);
-# nearest at p_min 0.35, d_max 8 had APLS 0.694 but SDA@50 0.425 and GEO precision 0.593
-postprocess: {p_min: 0.45, d_max: 10.0, curve_samples: 20, aggregation: divergence}
+# p_min 0.45, d_max 8, aggregation divergence (splits placed where the paths part, algt.graph.aggregate),
+# chosen on two tuning splits (seeds 100 and 101, 200 samples each) that play no part in the reported
+# figures: of p_min 0.3-0.45 x d_max 8/10 x nearest/divergence (bench/diagnose_existence.py, README
+# "Learning"), the setting whose smallest margin over the demo targets, on the mean of both splits, is
+# largest (GEO 0.628/0.627, APLS 0.685, SDA@50 0.528 there; nearest at p_min 0.35: APLS 0.706, SDA@50 0.448)
+postprocess: {p_min: 0.45, d_max: 8.0, curve_samples: 20, aggregation: divergence}
 data:
   batch_size: 8
   num_workers: 0
