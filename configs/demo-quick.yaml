@@ -1,14 +1,16 @@
-# algt demo --quick: the demo configuration for a ~4 minute first look (weaker by design).
+# algt demo --quick: the demo configuration for a ~3 minute first look (weaker by design): the same
+# model (anchor queries, mask head, existence from the mask, point refinement) for 480 steps at twice
+# the learning rate (tune-split APLS at 480 steps: lr 5e-4 0.368 with learned queries; lr 1e-3 0.456
+# learned queries, 0.479 anchors; lr 2e-3 0.399 learned queries; README "Learning", measured 2026-12-16)
 base: demo.yaml
-# learned queries, as the method: the anchor queries of demo.yaml pay off only after ~2000 steps
-# (600 steps with anchors: APLS 0.218 on the quick eval split, measured 2026-12-16)
-# existence from the query alone: at 600 steps the ego mask is not yet a signal (exist_features: mask
-# gave APLS 0.240 vs 0.415 on the tune split, measured 2026-12-16)
-model: {anchors: none, num_queries: 10, exist_features: query}
-loss: {match_anchor: 0.0}
+# p_min 0.2, d_max 10, nearest: the best APLS of p_min 0.15-0.3 x d_max 8/10 x nearest/divergence on the
+# tune split (seed 100; 0.479) for a 480-step run on 400 samples
+postprocess: {p_min: 0.2, d_max: 10.0, aggregation: nearest}
 train:
+  lr: 1.0e-3
+  backbone_lr: 4.0e-4
   val_every: 0
   ckpt_every: 0
   log_every: 10
 stages:
-  - {name: paths, steps: 600, losses: {}, freeze_regressor: false}
+  - {name: paths, steps: 480, losses: {}, freeze_regressor: false}

@@ -1,4 +1,4 @@
-# The demo (algt demo): about 19 minutes on a 2-core CPU (data included) on the synthetic dataset.
+# The demo (algt demo): about 17 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
 # tokens), a (n_enc, n_dec, c, n_Q) = (2, 2, 128, 20) path predictor with DETR's auxiliary losses

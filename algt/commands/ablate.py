@@ -17,17 +17,22 @@ examples:
   algt ablate --out runs/ablation --backbones
 """
 
+# The point refinement moves points on the path, which a Bézier's control points are not: both
+# representations are compared without it.
 REPRESENTATION_VARIANTS = {
-    "polyline-20": ["model.representation=polyline", "model.points=20"],
-    "bezier-10": ["model.representation=bezier", "model.points=10"],
+    "polyline-20": ["model.representation=polyline", "model.points=20", "model.refine_points=false"],
+    "bezier-10": ["model.representation=bezier", "model.points=10", "model.refine_points=false"],
 }
 # Backbones small enough for a CPU run at demo scale (the paper's resnet50 / vit_b_16 /
 # pspnet+resnet50 are in configs/paper/ for GPUs).
 BACKBONE_VARIANTS = {
-    "resnet18": ["model.backbone=resnet18", "model.pretrained=false", "model.frozen_stages=null"],
+    "resnet18": ["model.backbone=resnet18", "model.pretrained=false", "model.frozen_stages=null",
+                 "model.output_stride=null"],
     "efficientnet_lite0": ["model.backbone=efficientnet_lite0", "model.pretrained=true"],
+    # the regressor predicts the masks itself (no mask head) and gives no fine maps to refine from
     "pspnet-r18": ["model.backbone=pspnet-r18", "model.pretrained=false", "model.output_stride=32",
-                   "model.frozen_stages=null"],
+                   "model.frozen_stages=null", "model.mask_head=false", "model.exist_features=query",
+                   "model.refine_points=false"],
 }
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~18 min)"
+HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~17 min)"
 DESCRIPTION = """\
 Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml)
 on the CPU, predicts the eval split, scores it with the
@@ -18,15 +18,15 @@ official UrbanLaneGraph metrics and writes a report directory:
   data/                the generated samples (reused when the command is run again)
 
 examples:
-  algt demo                       # full demo, about 18 minutes on 2 cores
-  algt demo --quick               # about 4 minutes, smaller and weaker: a first look
+  algt demo                       # full demo, about 17 minutes on 2 cores
+  algt demo --quick               # about 3 minutes, smaller and weaker: a first look
   algt demo --out runs/demo2 train.lr=3e-4     # config overrides as for 'algt train'
 """
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--out", default="runs/demo", help="report directory (default runs/demo)")
-    parser.add_argument("--quick", action="store_true", help="the ~4 minute version (400 + 50 samples, 600 steps)")
+    parser.add_argument("--quick", action="store_true", help="the ~3 minute version (400 + 50 samples, 480 steps)")
     parser.add_argument("--config", default=None, help="training config (default configs/demo.yaml)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
     parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")

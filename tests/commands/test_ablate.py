@@ -47,3 +47,23 @@ def test_tiny_ablation_trains_each_representation_and_tabulates_its_scores(tmp_p
     assert len(list((out / "data" / "train").glob("*-graph.gpickle"))) == 4
     assert len(list((out / "data" / "eval").glob("*-graph.gpickle"))) == 2
     assert "polyline-20 beats Bezier-10 on" in capsys.readouterr().out
+
+
+def test_every_ablation_variant_builds_from_the_demo_config():
+    from algt.commands.ablate import BACKBONE_VARIANTS, REPRESENTATION_VARIANTS
+    from algt.config import load_config
+    import torch
+
+    from algt.models import build_criterion, build_model, num_control_points
+    from algt.pipeline import configs_dir
+
+    for name, overrides in {**REPRESENTATION_VARIANTS, **BACKBONE_VARIANTS}.items():
+        for config in ("demo.yaml", "demo-quick.yaml"):
+            cfg = load_config(configs_dir() / config, overrides + ["model.pretrained=false"])
+            model = build_model(cfg["model"]).train()
+            n_cp = num_control_points(cfg["model"])
+            side = cfg["model"]["input_size"]
+            targets = [{"points": torch.rand(1, n_cp, 2), "sdf_context": torch.rand(side, side),
+                        "sdf_ego_context": torch.rand(side, side)}]
+            losses = build_criterion(cfg["loss"])(model(torch.rand(1, 3, side, side)), targets)
+            assert torch.isfinite(losses["loss"]), (name, config)
