@@ -20,6 +20,10 @@ With ``mask_head`` (a model without the regressor): ``context_mask`` and ``ego_m
 light dense head (:class:`MaskHead`), so that the criterion's mask terms supervise the features
 with the lane masks densely (the regressor's targets, at a quarter of the view's side for an 8x8 grid).
 
+With ``refine_points`` (:mod:`algt.models.refine`) the last layer's ``pred_points`` are moved by
+offsets read from the backbone's fine feature maps around each point; in training mode the
+unrefined points follow as the last entry of ``aux_outputs`` (with the same logits).
+
 With ``query_groups`` G > 1 (Group DETR) the model trains G independent sets of Q queries (each
 with the same anchors, its own embeddings, self-attention only within its group) and, in training
 mode only, returns all of them: ``pred_logits`` (B, G*Q), ``pred_points`` (B, G*Q, n_cp, 2) and
