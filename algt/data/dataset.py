@@ -20,7 +20,6 @@ traffic, which the real data never shows.
 from __future__ import annotations
 
 import math
-
 import os
 from typing import Iterator, Mapping
 
