@@ -171,11 +171,17 @@ def train_steps(model: torch.nn.Module, criterion: Callable, batches: Iterator, 
 @torch.no_grad()
 def predict_batch(model: torch.nn.Module, postprocess: Callable, images: torch.Tensor, amp: str = "none") -> list[dict]:
     """Images (B, 3, 512, 512) in [0, 1] -> per image ``{"points", "scores", "graph"}``
-    (proposals in ROI pixels, their scores, the aggregated DiGraph)."""
+    (proposals in ROI pixels, their scores, the aggregated DiGraph), plus ``"lane_prob"`` where the
+    model predicts lane masks (mask head or ego-lane regressor): the context-lane probability,
+    an (s, s) float32 array over the model's view (its ``input_crop`` px square at the context's centre)."""
     model.eval()
     with autocast(images.device, amp):
-        outputs = model(images)
-    return list(postprocess(_float_outputs(outputs)))
+        outputs = _float_outputs(model(images))
+    results = list(postprocess(outputs))
+    if "context_mask" in outputs:
+        for result, prob in zip(results, outputs["context_mask"].detach().sigmoid()[:, 0].cpu().numpy()):
+            result["lane_prob"] = prob
+    return results
 
 
 def pool_metrics(per_sample: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float]]:

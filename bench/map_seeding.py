@@ -9,7 +9,8 @@ between the two best scores, the angle of the best path's first segment to the p
 its start's distance from the ego, the best score at a second pose 48 px along the best path,
 and how far that second pose's best path runs from the first one's continuation. It then
 prints, for every predicted point, the AUC of the lane support (:mod:`algt.mapping.support`,
-from the same grid poses' predictions) for the point lying on a GT lane in its direction.
+from the same grid poses' predictions) for the point lying on a GT lane in its direction, and,
+for a model with lane masks, of the lane probability (the poses' stitched context-lane masks).
 
     OMP_NUM_THREADS=1 python bench/map_seeding.py IMAGE ANNOTATIONS TILE_ID --checkpoint CKPT [--spacing 48]
 """
@@ -79,6 +80,8 @@ def predict(model, post, reader, poses, batch=16):
         for r in predict_batch(model, post, torch.from_numpy(ctx).permute(0, 3, 1, 2).float().div(255.0)):
             scores.append(r["scores"].reshape(-1))
             points.append(r["points"])
+            if "lane_prob" in r:  # the model's context-lane mask, as ModelDriver passes it on
+                r["graph"].graph["lane_prob"] = r["lane_prob"]
             graphs.append(r["graph"])
     return np.stack(scores), np.stack(points), graphs
 
@@ -152,6 +155,8 @@ def main() -> None:
         for n in g.nodes:
             g.nodes[n]["pos"] = np.asarray(g.nodes[n]["pos"][:2], float) @ m[:, :2].T + m[:, 2]
         support.add(m, g)
+        if "lane_prob" in g.graph:
+            support.add_lanes(m, g.graph["lane_prob"], float(min(model.input_crop or 512, 512)))
     support.finalize()
     xy, heading = [], []
     for g in graphs:
@@ -169,6 +174,16 @@ def main() -> None:
         keep = values >= t
         print(f"  support >= {t:.3f} (top {1 - q:.0%}): precision {right[keep].mean():.3f}, "
               f"keeps {right[keep].sum() / max(right.sum(), 1):.3f} of the right ones")
+    if support.has_lanes:  # the stitched context-lane masks of the same grid poses (algt map --lane-min-prob)
+        lanes_at = support.lane_values(xy)
+        on_any = lanes.distance(xy, heading, max_angle=math.pi + 0.1) <= 8.0  # on a GT lane, either direction
+        print(f"lane probability: ROC AUC {roc_auc(right, lanes_at):.3f} (on a lane in their direction), "
+              f"{roc_auc(on_any, lanes_at):.3f} (on a lane either way; {on_any.mean():.3f} are); "
+              f"support x lane probability {roc_auc(right, values * lanes_at):.3f}")
+        for t in (0.3, 0.5):
+            keep = lanes_at >= t
+            print(f"  lane probability >= {t}: keeps {keep.mean():.3f} of the points, precision {right[keep].mean():.3f}, "
+                  f"keeps {right[keep].sum() / max(right.sum(), 1):.3f} of the right ones")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ positions averaged); the new leaves become the next poses, until no pose is left
 --max-poses were driven. Seeding (--seeding consensus, the default for a model): the poses of a grid
 (--seed-spacing px, --seed-headings each) are predicted first only to vote; the seeds are where
 their predictions agree (a lane support map, --seed-min-support), leaves are driven on and
-predicted paths kept only while that support holds (--leaf-min-support, --keep-min-support).
+predicted paths kept only while that support holds (--leaf-min-support, --keep-min-support)
+and, for a model with lane masks, while the candidates' stitched lane mask holds (--lane-min-prob).
 --seeding grid (the default for --oracle) seeds every grid pose and merges every prediction
 whole. A killed run resumes from DIR/map-state.pkl.
 
@@ -58,7 +59,11 @@ def add_arguments(parser) -> None:
                         help="consensus: lane support a leaf needs to be driven on (default 0.05)")
     parser.add_argument("--keep-min-support", type=float, default=0.01,
                         help="consensus: a predicted path is cut where its support drops below this "
-                             "(default 0.01; 0: every predicted node is merged)")
+                             "(default 0.01; 0: no support cut)")
+    parser.add_argument("--lane-min-prob", type=float, default=0.3,
+                        help="consensus with a model that predicts lane masks (mask head or ego-lane "
+                             "regressor): seeds, driven leaves and kept nodes need this lane probability, "
+                             "the candidates' stitched context-lane masks (default 0.3; 0: off)")
     parser.add_argument("--merge-radius", type=float, default=6.0, help="node fusion radius in px (default 6)")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
@@ -84,9 +89,9 @@ def run(args) -> int:
         raise ValueError("--oracle needs --gt (the GT graph to drive with)")
     if args.max_poses < 1 or args.batch_size < 1:
         raise ValueError("--max-poses and --batch-size must be >= 1")
-    for name in ("seed_min_support", "leaf_min_support", "keep_min_support"):
+    for name in ("seed_min_support", "leaf_min_support", "keep_min_support", "lane_min_prob"):
         if not getattr(args, name) >= 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 0 (a fraction of poses), got {getattr(args, name)}")
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0 (a fraction), got {getattr(args, name)}")
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)
@@ -96,7 +101,8 @@ def run(args) -> int:
                        merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
                        seeding=args.seeding or ("grid" if args.oracle else "consensus"),
                        seed_min_support=args.seed_min_support,
-                       leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support)
+                       leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,
+                       lane_min_prob=args.lane_min_prob)
     if args.oracle:
         driver = OracleDriver(gt_image)
         identity = {"driver": "oracle", "gt": str(Path(args.gt).resolve())}

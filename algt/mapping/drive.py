@@ -8,8 +8,7 @@ graph in ROI pixels; the graph is mapped back to image pixels and merged into on
 averaged, edges directed). Every new leaf of the merged graph that lies inside the image and is
 not near a pose already driven becomes a new pose, driven next (lanes are followed depth first).
 
-Seeding rules (``MapConfig.seeding``; algt has no seeding from an ego-lane regressor's mask yet,
-so these apply to every model):
+Seeding rules (``MapConfig.seeding``):
 
 - ``"consensus"`` (the default; ``algt map --oracle`` defaults to ``"grid"``): candidate poses on a grid every ``seed_spacing`` px inside the image
   margin, ``seed_headings`` headings each (0, 45, 90, ... degrees), are predicted first, and only
@@ -19,9 +18,13 @@ so these apply to every model):
   strongest first, one per ``seed_nms_radius`` px and direction); a leaf is driven on only where the support in its
   direction is >= ``leaf_min_support``, and from every driven pose only the predicted nodes with
   support >= ``keep_min_support`` reached from a supported start through supported nodes are
-  merged (each path cut where the support drops; 0: merge every node). A successor model predicts
+  merged (each path cut where the support drops; 0: no support cut). A successor model predicts
   confident paths from every pose, also off the lanes; the agreement of many poses is what tells
-  real lanes apart (``bench/map_seeding.py`` measures it).
+  real lanes apart (``bench/map_seeding.py`` measures it). A model that predicts lane masks (mask
+  head or ego-lane regressor: :class:`ModelDriver` passes them on) also fills the support's lane
+  probability from the same candidates, and seeds, driven leaves and kept nodes then also need a
+  lane probability >= ``lane_min_prob`` (0: off): the lane mask says where lanes are, the votes
+  which way they run.
 - ``"grid"``: every candidate pose is a seed and every prediction is merged whole (the first rule;
   a pose whose crop shows no lane gives the model's best guess, the oracle driver nothing).
 
@@ -53,7 +56,7 @@ from algt.data.extract import (
     reach_distances,
     warp_window,
 )
-from algt.graph import ROI_OFFSET
+from algt.graph import CONTEXT_SIZE, ROI_OFFSET
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle
 from algt.mapping.graph import GlobalGraph
@@ -62,7 +65,7 @@ from algt.mapping.support import LaneSupport
 __all__ = ["MapConfig", "Driver", "ModelDriver", "OracleDriver", "MapRun", "seed_poses"]
 
 Pose = tuple[float, float, float]
-STATE_VERSION = 2
+STATE_VERSION = 3
 SEEDING_RULES = ("consensus", "grid")
 
 
@@ -85,6 +88,7 @@ class MapConfig:
     seed_min_support: float = 0.05  # consensus: a support peak this high is a seed
     keep_min_support: float = 0.01  # consensus: a predicted path is cut where its support drops below
     leaf_min_support: float = 0.05  # consensus: a leaf with less support is not driven on
+    lane_min_prob: float = 0.3  # consensus with a lane-mask model: nodes, leaves and seeds need this lane probability
     seed_nms_radius: float = 16.0  # consensus: px between seeds of similar direction
     support_cell: float = 8.0  # LaneSupport grid (px), direction bins, window (cells)
     support_bins: int = 8
@@ -93,7 +97,7 @@ class MapConfig:
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
             raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
-        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "seed_nms_radius"):
+        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "seed_nms_radius", "lane_min_prob"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -105,7 +109,10 @@ class Driver(Protocol):
 
 
 class ModelDriver:
-    """A trained ALGT model: the aggregated successor graph of each crop (batched inference)."""
+    """A trained ALGT model: the aggregated successor graph of each crop (batched inference); a
+    model with lane masks adds its context-lane probability to each graph's attributes
+    (``graph.graph["lane_prob"]``, (s, s), over the ``graph.graph["lane_extent"]`` px square at the
+    context's centre)."""
 
     def __init__(self, model, postprocess: Callable, device):
         self.model, self.postprocess, self.device = model, postprocess, device
@@ -118,7 +125,12 @@ class ModelDriver:
         images = torch.from_numpy(np.ascontiguousarray(contexts)).permute(0, 3, 1, 2).float().div(255.0)
         with torch.no_grad():
             out = predict_batch(self.model, self.postprocess, images.to(self.device))
-        return [p["graph"] for p in out]
+        graphs = [p["graph"] for p in out]
+        for graph, p in zip(graphs, out):
+            if "lane_prob" in p:  # the model's context-lane mask, over its view at the context's centre
+                graph.graph["lane_prob"], graph.graph["lane_extent"] = p["lane_prob"], float(
+                    min(self.model.input_crop or CONTEXT_SIZE, CONTEXT_SIZE))
+        return graphs
 
 
 class OracleDriver:
@@ -307,7 +319,8 @@ class MapRun:
                 ux, uy = self.graph.position(u)
                 dx, dy = dx + x - ux, dy + y - uy
             pose = (x, y, math.atan2(dy, dx))
-            if self.support is not None and self.support.value(*pose) < self.config.leaf_min_support:
+            if self.support is not None and (self.support.value(*pose) < self.config.leaf_min_support
+                                             or not self._on_lanes(np.array([[x, y]]))[0]):
                 continue  # consensus: the predictions do not agree on a lane going on from here
             if self._inside(x, y) and not self._was_driven(pose):
                 poses.append(pose)
@@ -323,19 +336,30 @@ class MapRun:
             for pose, roi_graph in zip(batch, self.driver.predict(contexts, batch)):
                 to_image = cv2.invertAffineTransform(_roi_affine(pose))
                 self.support.add(to_image, graph_to_frame(roi_graph, to_image))
+                if "lane_prob" in roi_graph.graph:
+                    self.support.add_lanes(to_image, roi_graph.graph["lane_prob"], roi_graph.graph["lane_extent"])
             self.voted += len(batch)
         if not self.candidates:
             self.support.finalize()
-            self.seeds = self.support.seeds(self.config.seed_min_support, self.config.seed_nms_radius,
-                                            self.config.margin)
+            seeds = self.support.seeds(self.config.seed_min_support, self.config.seed_nms_radius, self.config.margin)
+            on_lanes = self._on_lanes(np.array([s[:2] for s in seeds], dtype=np.float64).reshape(-1, 2))
+            self.seeds = [s for s, ok in zip(seeds, on_lanes) if ok]
             self.queue = self.seeds[::-1]
         self.elapsed += time.perf_counter() - t0
         return len(batch)
 
+    def _on_lanes(self, xy: np.ndarray) -> np.ndarray:
+        """Whether the lane probability at ``xy`` (N, 2) image px is >= ``lane_min_prob`` (all True
+        without lane masks or with the threshold 0)."""
+        if self.support is None or not self.support.has_lanes or self.config.lane_min_prob <= 0:
+            return np.ones(len(xy), dtype=bool)
+        return self.support.lane_values(xy) >= self.config.lane_min_prob
+
     def _supported(self, graph: nx.DiGraph) -> nx.DiGraph:
         """``graph`` (image px) cut where the lane support in a node's direction (to its first
-        successor, else from its first predecessor) drops below ``keep_min_support``: the nodes
-        reached from a supported start node through supported nodes, edges between them."""
+        successor, else from its first predecessor) drops below ``keep_min_support`` or the lane
+        probability below ``lane_min_prob``: the nodes reached from a supported start node through
+        supported nodes, edges between them."""
         nodes, xy, heading = [], [], []
         for n, pos in graph.nodes(data="pos"):
             nxt = next(iter(graph.successors(n)), None)
@@ -348,8 +372,10 @@ class MapRun:
             heading.append(math.atan2(float(pb[1] - pa[1]), float(pb[0] - pa[0])))
         if not nodes:
             return nx.DiGraph()
-        values = self.support.values(np.asarray(xy, dtype=np.float64), np.asarray(heading))
-        supported = {n for n, v in zip(nodes, values) if v >= self.config.keep_min_support}
+        xy = np.asarray(xy, dtype=np.float64)
+        values = self.support.values(xy, np.asarray(heading))
+        on_lanes = self._on_lanes(xy)
+        supported = {n for n, v, ok in zip(nodes, values, on_lanes) if v >= self.config.keep_min_support and ok}
         # each path is cut at its first unsupported node: what stays hangs together from its start
         stack = [n for n in supported if graph.in_degree(n) == 0]
         keep = set(stack)

@@ -21,6 +21,13 @@ direction (dimensionless, so it does not depend on the grid's spacing or on the 
 the window forgives a path one cell off). A successor model predicts only the lanes reachable
 from its own pose, so even on a lane most poses that see it do not vote for it: with the demo
 model half of its predicted points have support <= 0.02 and one in a hundred >= 0.1.
+
+A model that predicts lane masks (the mask head, or the method's ego-lane regressor) also gives
+the **lane probability**: each candidate's context-lane mask (:meth:`add_lanes`) warped onto the
+same grid and averaged over the candidates whose mask covers a cell. It has no direction, but it
+says where lanes are from every pose, not only from the poses a lane starts at: on the demo
+model's 768 px tile it drops a fifth of the predicted points and keeps 99.8 % of those on a GT
+lane in their direction (``bench/map_seeding.py``).
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import networkx as nx
 import numpy as np
 from scipy.ndimage import maximum_filter
 
-from algt.graph import ROI_SIZE
+from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 
 __all__ = ["LaneSupport"]
 
@@ -49,8 +56,11 @@ class LaneSupport:
         self.votes = np.zeros((*self.shape, self.bins), dtype=np.float32)  # (rows, cols, bins)
         self.seen = np.zeros(self.shape, dtype=np.float32)
         self.poses = 0
+        self.lane_sum = np.zeros(self.shape, dtype=np.float32)  # summed lane probability per cell
+        self.lane_seen = np.zeros(self.shape, dtype=np.float32)  # candidates whose mask covers the cell
         self._support: np.ndarray | None = None
         self._ratio: np.ndarray | None = None
+        self._lanes: np.ndarray | None = None
 
     # ------------------------------------------------------------------ voting
     def _bin(self, heading: np.ndarray | float) -> np.ndarray:
@@ -70,6 +80,28 @@ class LaneSupport:
         if len(cells):
             self.votes[cells[:, 0], cells[:, 1], cells[:, 2]] += 1.0
         self.poses += 1
+
+    def add_lanes(self, roi_to_image: np.ndarray, lane_prob: np.ndarray, extent: float) -> None:
+        """One candidate's context-lane probability ``lane_prob`` (s, s), over the ``extent`` px square
+        at the centre of its 512 px context crop (the model's view), onto the grid: each grid cell
+        fully covered by the mask (bilinear, cell centres) adds its probability and counts once."""
+        if self._support is not None:
+            raise RuntimeError("lane support is finalised; no more lane masks")
+        lane_prob = np.asarray(lane_prob, dtype=np.float32)
+        if lane_prob.ndim != 2 or lane_prob.shape[0] != lane_prob.shape[1] or not extent > 0:
+            raise ValueError(f"a lane mask is a square (s, s) array over a positive extent, got "
+                             f"{lane_prob.shape} over {extent} px")
+        size = lane_prob.shape[0]
+        step = float(extent) / size  # context px per mask cell
+        start = (CONTEXT_SIZE - float(extent)) / 2 - ROI_OFFSET  # the mask's left/top edge in ROI px
+        mask_to_roi = np.array([[step, 0.0, start + 0.5 * step], [0.0, step, start + 0.5 * step], [0, 0, 1]])
+        image_to_grid = np.array([[1 / self.cell, 0.0, -0.5], [0.0, 1 / self.cell, -0.5], [0, 0, 1]])
+        mask_to_grid = image_to_grid @ np.vstack([roi_to_image, [0, 0, 1]]) @ mask_to_roi
+        dsize = (self.shape[1], self.shape[0])
+        warped = cv2.warpAffine(lane_prob, mask_to_grid[:2], dsize, flags=cv2.INTER_LINEAR)
+        covered = cv2.warpAffine(np.ones_like(lane_prob), mask_to_grid[:2], dsize, flags=cv2.INTER_LINEAR) > 0.999
+        self.lane_sum[covered] += warped[covered]
+        self.lane_seen[covered] += 1.0
 
     def _edge_cells(self, graph: nx.DiGraph, step: float = 2.0) -> np.ndarray:
         """Unique ``(row, col, bin)`` of the cells the edges pass through (points every ``step`` px)."""
@@ -95,6 +127,13 @@ class LaneSupport:
         seen = np.maximum(self.seen, 1.0)[..., None]
         self._ratio = (self.votes / seen).astype(np.float32)  # unfiltered: where the seeds go
         self._support = (maximum_filter(self.votes, size=(self.box, self.box, 1), mode="constant") / seen).astype(np.float32)
+        if self.has_lanes:
+            self._lanes = (self.lane_sum / np.maximum(self.lane_seen, 1.0)).astype(np.float32)
+
+    @property
+    def has_lanes(self) -> bool:
+        """Whether any candidate gave a lane mask (:meth:`add_lanes`)."""
+        return bool(self.lane_seen.any())
 
     @property
     def finalized(self) -> bool:
@@ -115,6 +154,21 @@ class LaneSupport:
 
     def value(self, x: float, y: float, heading: float) -> float:
         return float(self.values(np.array([[x, y]]), np.array([heading]))[0])
+
+    def lane_values(self, xy: np.ndarray) -> np.ndarray:
+        """Lane probability at points ``xy`` (N, 2) image px (bilinear between cell centres; 0 where
+        no mask covered a cell, and outside the image)."""
+        if self._support is None:
+            raise RuntimeError("finalize() the lane support first")
+        if self._lanes is None:
+            raise RuntimeError("no lane masks were added (a model without a mask head or regressor)")
+        xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+        if not len(xy):
+            return np.zeros(0, dtype=np.float64)
+        grid = (xy / self.cell - 0.5).reshape(-1, 1, 2)
+        out = cv2.remap(self._lanes, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=0.0)
+        return out.reshape(-1).astype(np.float64)
 
     def seeds(self, min_support: float, spacing: float, margin: float = 0.0) -> list[tuple[float, float, float]]:
         """Start poses where the votes peak: every cell and bin whose own vote fraction (votes /
@@ -147,12 +201,14 @@ class LaneSupport:
     # ------------------------------------------------------------------ state
     def state(self) -> dict:
         return {"size": (self.width, self.height), "cell": self.cell, "bins": self.bins, "box": self.box,
-                "votes": self.votes, "seen": self.seen, "poses": self.poses, "finalized": self.finalized}
+                "votes": self.votes, "seen": self.seen, "poses": self.poses, "finalized": self.finalized,
+                "lane_sum": self.lane_sum, "lane_seen": self.lane_seen}
 
     @classmethod
     def from_state(cls, state: dict) -> "LaneSupport":
         out = cls(*state["size"], state["cell"], state["bins"], state["box"])
         out.votes, out.seen, out.poses = state["votes"], state["seen"], int(state["poses"])
+        out.lane_sum, out.lane_seen = state["lane_sum"], state["lane_seen"]
         if state["finalized"]:
             out.finalize()
         return out

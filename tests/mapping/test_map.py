@@ -125,6 +125,36 @@ def checkpoint(tmp_path_factory):
     return path
 
 
+def test_a_model_with_lane_masks_gives_them_to_the_map(tmp_path):
+    """The driver passes the model's context-lane probabilities on, over the model's view; a
+    consensus run stitches them into the support and gates on them (threshold 0: not at all)."""
+    from algt import models
+    from algt.mapping import ModelDriver
+
+    torch.manual_seed(0)
+    cfg = load_config(None, TINY_MODEL + ["model.mask_head=true", "postprocess.p_min=0.0"])
+    model = models.build_model(dict(cfg["model"])).eval()
+    plain = models.build_model(dict(load_config(None, TINY_MODEL)["model"])).eval()
+    postprocess = models.build_postprocess({"model": dict(cfg["model"]), "postprocess": dict(cfg["postprocess"])})
+    contexts = np.random.default_rng(0).integers(0, 255, (2, 512, 512, 3), dtype=np.uint8)
+    assert "lane_prob" not in ModelDriver(plain, postprocess, torch.device("cpu")).predict(contexts, [(0.0, 0.0, 0.0)] * 2)[0].graph
+    driver = ModelDriver(model, postprocess, torch.device("cpu"))
+    contexts = np.random.default_rng(0).integers(0, 255, (2, 512, 512, 3), dtype=np.uint8)
+    graphs = driver.predict(contexts, [(300.0, 300.0, 0.0)] * 2)
+    prob = graphs[0].graph["lane_prob"]
+    assert prob.ndim == 2 and prob.shape[0] == prob.shape[1] and 0 <= prob.min() <= prob.max() <= 1
+    assert graphs[0].graph["lane_extent"] == (model.input_crop or 512)
+    image = np.random.default_rng(1).integers(0, 255, (320, 320, 3), dtype=np.uint8)
+    kept = {}
+    for lane_min in (0.0, 1.0):  # 1: no probability reaches it, so nothing is seeded
+        run = MapRun(image, driver, MapConfig(seed_spacing=160, seed_min_support=0.0, keep_min_support=0.0,
+                                              leaf_min_support=0.0, max_poses=4, lane_min_prob=lane_min))
+        run.run()
+        assert run.support.has_lanes
+        kept[lane_min] = len(run.seeds)
+    assert kept[0.0] > 0 and kept[1.0] == 0
+
+
 def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys):
     """Plumbing: an untrained model drives (its graphs are noise), every output is written,
     metrics against --gt are printed; a 0.3 m/px image is upsampled to the model's 0.15."""

@@ -48,6 +48,29 @@ class HallucinatingDriver:
         return out
 
 
+class LaneMaskDriver(HallucinatingDriver):
+    """The hallucinating driver plus a perfect context-lane mask (32 x 32 cells over its ROI):
+    probability 1 where a cell's centre lies within 8 px of the lane, else 0."""
+
+    def predict(self, contexts, poses):
+        graphs = super().predict(contexts, poses)
+        centres = (np.arange(32) + 0.5) * 8.0  # ROI px
+        u, v = np.meshgrid(centres, centres)
+        for pose, graph in zip(poses, graphs):
+            to_image = cv2.invertAffineTransform(_roi_affine(pose))
+            y = u * to_image[1, 0] + v * to_image[1, 1] + to_image[1, 2]
+            graph.graph["lane_prob"] = (np.abs(y - LANE_Y) <= 8.0).astype(np.float32)
+            graph.graph["lane_extent"] = 256.0
+        return graphs
+
+
+def _hot_column_mask(size: int = 32) -> np.ndarray:
+    """A lane mask whose two middle columns (the lane straight ahead of the ego) are 1."""
+    mask = np.zeros((size, size), np.float32)
+    mask[:, size // 2 - 1:size // 2 + 1] = 1.0
+    return mask
+
+
 def _on_lane_fraction(graph: nx.DiGraph) -> float:
     xy = np.array([p for _, p in graph.nodes(data="pos")])
     return float(np.mean(np.abs(xy[:, 1] - LANE_Y) <= 4.0))
@@ -128,3 +151,67 @@ def test_bad_seeding_settings_are_refused(tmp_path, capsys):
     assert main(["map", str(image), "--oracle", "--gt", str(tmp_path / "none.pickle"), "--out", str(tmp_path / "o"),
                  "--seed-min-support", "-0.1"]) == 2
     assert "--seed-min-support must be >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("heading", [-math.pi / 2, 0.0, 2.5])
+def test_a_lane_mask_lands_where_the_pose_sees_it(heading):
+    """The lane straight ahead of a pose, in its mask over the ROI (extent 256) or the whole
+    context (512), is on the image line through the pose along its heading; beside it 0."""
+    pose = (300.0, 300.0, heading)
+    ahead, side = np.array([math.cos(heading), math.sin(heading)]), np.array([-math.sin(heading), math.cos(heading)])
+    to_image = cv2.invertAffineTransform(_roi_affine(pose))
+    for extent, behind in ((256.0, False), (512.0, True)):
+        support = LaneSupport(600, 600, cell=4.0)
+        support.add(to_image, nx.DiGraph())
+        support.add_lanes(to_image, _hot_column_mask(64 if extent == 512 else 32), extent)
+        support.finalize()
+        assert support.has_lanes
+        on_points = np.array(pose[:2]) + np.outer([40, 120, 200], ahead)
+        on = support.lane_values(on_points)
+        beside = support.lane_values(np.array(pose[:2]) + np.outer([120, 120], ahead) + np.outer([-40, 40], side))
+        back = support.lane_values(np.array(pose[:2]) - 60 * ahead[None])
+        assert np.all(on > 0.9) and np.all(beside == 0.0)
+        assert (back[0] > 0.9) == behind  # the context reaches 128 px behind the ego, the ROI does not
+        restored = LaneSupport.from_state(support.state())
+        assert np.array_equal(restored.lane_values(on_points), on)
+
+
+def test_lane_masks_are_averaged_and_checked():
+    support = LaneSupport(400, 400, cell=8.0)
+    pose = (200.0, 300.0, -math.pi / 2)
+    to_image = cv2.invertAffineTransform(_roi_affine(pose))
+    support.add_lanes(to_image, _hot_column_mask(), 256.0)
+    support.add_lanes(to_image, np.zeros((32, 32), np.float32), 256.0)
+    with pytest.raises(ValueError, match="square"):
+        support.add_lanes(to_image, np.zeros((32, 16)), 256.0)
+    support.finalize()
+    assert support.lane_values(np.array([[200.0, 150.0]]))[0] == pytest.approx(0.5)  # the mean of 1 and 0
+    bare = LaneSupport(400, 400)
+    bare.finalize()
+    assert not bare.has_lanes
+    with pytest.raises(RuntimeError, match="no lane masks"):
+        bare.lane_values(np.zeros((1, 2)))
+
+
+def test_the_lane_mask_cuts_what_the_votes_keep():
+    """With the support cut off (keep_min_support 0), the seeds' own hallucinations are merged;
+    a lane mask drops them (and the seeds off the lanes), and threshold 0 turns it off."""
+    image = np.zeros((400, 400, 3), np.uint8)
+    runs = {}
+    for driver, lane_min in ((HallucinatingDriver(), 0.5), (LaneMaskDriver(), 0.0), (LaneMaskDriver(), 0.5)):
+        run = MapRun(image, driver, MapConfig(seed_spacing=64, seed_min_support=0.15, leaf_min_support=0.15,
+                                              keep_min_support=0.0, lane_min_prob=lane_min))
+        run.run()
+        runs[(type(driver).__name__, lane_min)] = run
+    no_masks, off, gated = runs[("HallucinatingDriver", 0.5)], runs[("LaneMaskDriver", 0.0)], runs[("LaneMaskDriver", 0.5)]
+    assert not no_masks.support.has_lanes and off.support.has_lanes
+    assert no_masks.graph.to_networkx().number_of_nodes() == off.graph.to_networkx().number_of_nodes()
+    def far_from_lane(graph):  # nodes beyond the mask's 8 px and a cell of interpolation
+        return sum(abs(p[1] - LANE_Y) > 16.0 for _, p in graph.nodes(data="pos"))
+
+    g = gated.graph.to_networkx()
+    assert far_from_lane(off.graph.to_networkx()) > 20 and far_from_lane(g) == 0
+    assert _on_lane_fraction(g) > _on_lane_fraction(off.graph.to_networkx()) + 0.2
+    xs = [p[0] for _, p in g.nodes(data="pos") if abs(p[1] - LANE_Y) <= 4.0]
+    assert min(xs) < 100 and max(xs) > 380  # the lane itself is still mapped
+    assert all(abs(y - LANE_Y) <= 12 for _, y, _ in gated.seeds) and len(gated.seeds) <= len(off.seeds)
