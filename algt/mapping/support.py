@@ -37,7 +37,7 @@ import math
 import cv2
 import networkx as nx
 import numpy as np
-from scipy.ndimage import maximum_filter
+from scipy.ndimage import map_coordinates, maximum_filter
 
 from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 
@@ -162,13 +162,9 @@ class LaneSupport:
             raise RuntimeError("finalize() the lane support first")
         if self._lanes is None:
             raise RuntimeError("no lane masks were added (a model without a mask head or regressor)")
-        xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
-        if not len(xy):
-            return np.zeros(0, dtype=np.float64)
-        grid = (xy / self.cell - 0.5).reshape(-1, 1, 2)
-        out = cv2.remap(self._lanes, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=0.0)
-        return out.reshape(-1).astype(np.float64)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        rows_cols = (xy[:, ::-1] / self.cell - 0.5).T  # cell centres at (i + 0.5) * cell px
+        return map_coordinates(self._lanes.astype(np.float64), rows_cols, order=1, mode="grid-constant", cval=0.0)
 
     def seeds(self, min_support: float, spacing: float, margin: float = 0.0) -> list[tuple[float, float, float]]:
         """Start poses where the votes peak: every cell and bin whose own vote fraction (votes /

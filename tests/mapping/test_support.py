@@ -186,6 +186,7 @@ def test_lane_masks_are_averaged_and_checked():
         support.add_lanes(to_image, np.zeros((32, 16)), 256.0)
     support.finalize()
     assert support.lane_values(np.array([[200.0, 150.0]]))[0] == pytest.approx(0.5)  # the mean of 1 and 0
+    assert support.lane_values(np.tile([[200.0, 150.0]], (40000, 1))) == pytest.approx(0.5)  # more than a short's range
     bare = LaneSupport(400, 400)
     bare.finalize()
     assert not bare.has_lanes
