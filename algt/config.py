@@ -128,7 +128,7 @@ _RANGES = {
     "loss.alpha": _NON_NEGATIVE, "loss.beta": _NON_NEGATIVE, "loss.mask_weight": _NON_NEGATIVE,
     "loss.match_alpha": _NON_NEGATIVE, "loss.match_beta": _NON_NEGATIVE, "loss.match_anchor": _NON_NEGATIVE,
     "loss.noobject_weight": _POSITIVE, "loss.ignore_radius": _NON_NEGATIVE,
-    "postprocess.p_min": _UNIT, "postprocess.d_max": _POSITIVE, "postprocess.curve_samples": (2, None, True),
+    "postprocess.p_min": _UNIT, "postprocess.p_rel": _UNIT, "postprocess.d_max": _POSITIVE, "postprocess.curve_samples": (2, None, True),
     "data.val_samples": _NON_NEGATIVE, "data.batch_size": (1, None, True), "data.num_workers": _NON_NEGATIVE,
     "data.augment.brightness": _NON_NEGATIVE, "data.augment.contrast": _NON_NEGATIVE,
     "data.augment.saturation": _NON_NEGATIVE, "data.augment.hue": _UNIT, "data.augment.blur_prob": _UNIT,

@@ -12,6 +12,7 @@ model's own Hungarian matcher and prints
 
   .venv/bin/python bench/diagnose_existence.py runs/demo/train/checkpoint-last.pt runs/demo/data/eval
   .venv/bin/python bench/diagnose_existence.py CKPT SAMPLES --p-min 0.3 0.5 --limit 100
+  .venv/bin/python bench/diagnose_existence.py CKPT SAMPLES --p-min 0.5 --p-rel 0 0.6 --aggregation nearest divergence
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ def main() -> None:
                         help="merge radii (px) to try (default: the checkpoint's postprocess.d_max)")
     parser.add_argument("--aggregation", nargs="+", default=None, choices=("nearest", "divergence"),
                         help="merge rules to try (default: the checkpoint's postprocess.aggregation)")
+    parser.add_argument("--p-rel", type=float, nargs="+", default=None,
+                        help="relative thresholds to try (default: the checkpoint's postprocess.p_rel)")
     parser.add_argument("--limit", type=int, default=0, help="only the first N samples (0: all)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
@@ -56,6 +59,7 @@ def main() -> None:
     rep, n = Representation.from_config(cfg["model"]), cfg["postprocess"]["curve_samples"]
     radii = args.d_max or [cfg["postprocess"]["d_max"]]
     rules = args.aggregation or [cfg["postprocess"].get("aggregation", "nearest")]
+    rels = args.p_rel or [cfg["postprocess"].get("p_rel", 0.0)]
     dataset = SampleDirDataset(args.samples, rep, with_masks=False,
                                view=(cfg["model"]["input_crop"], cfg["model"]["input_size"]))
     indices = range(min(args.limit, len(dataset)) if args.limit else len(dataset))
@@ -82,9 +86,10 @@ def main() -> None:
     print(f"score separation: ROC AUC matched vs unmatched {auc:.3f}")
     print(f"matched control points: mean error {np.concatenate([r['error'] for r in records]).mean():.2f} px")
 
-    def pooled(scores_of, p_min: float, d_max: float, rule: str) -> dict:
+    def pooled(scores_of, p_min: float, d_max: float, rule: str, p_rel: float = 0.0) -> dict:
         per_sample = {r["id"]: {k: float(v) for k, v in evaluate_graph(
-            r["gt"], aggregate_paths(r["paths"], scores_of(r), p_min=p_min, d_max=d_max, rule=rule)).items()}
+            r["gt"], aggregate_paths(r["paths"], scores_of(r), p_min=p_min, d_max=d_max, rule=rule,
+                                     p_rel=p_rel)).items()}
             for r in records}
         return pool_metrics(per_sample)["all"]
 
@@ -93,8 +98,9 @@ def main() -> None:
         s[r["matched"]] = 1.0
         return s
 
-    rows = [(f"model, p_min {p:g}, d_max {d:g}, {a}", pooled(lambda r: r["scores"], p, d, a))
-            for a in rules for d in radii for p in args.p_min]
+    rows = [(f"model, p_min {p:g}" + (f", p_rel {q:g}" if q else "") + f", d_max {d:g}, {a}",
+             pooled(lambda r: r["scores"], p, d, a, q))
+            for a in rules for d in radii for q in rels for p in args.p_min]
     rows += [(f"oracle existence, d_max {d:g}, {a}", pooled(oracle, 0.5, d, a)) for a in rules for d in radii]
     print("\n| scores | " + " | ".join(METRIC_NAMES) + " |")
     print("|---|" + "---:|" * len(METRIC_NAMES))

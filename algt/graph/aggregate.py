@@ -1,6 +1,8 @@
 """Aggregation of path proposals into one directed successor graph (the method's last step).
 
-Proposals below ``p_min`` are dropped; the rest are merged one by one in order of decreasing
+Proposals below ``p_min`` are dropped (with ``p_rel`` > 0, only those below both ``p_min`` and
+``p_rel`` x the best proposal's score: a successor graph always has a path, so ``p_rel`` 1 keeps
+at least the best one; 0 is the method's rule); the rest are merged one by one in order of decreasing
 score. Each point of a path joins the nearest node of the graph built from the *earlier* paths if
 it lies within ``d_max`` pixels (L2), otherwise it becomes a new node. Consecutive points of a path
 are joined by an edge in the path's direction. No self-loops, no duplicate edges, and no edge whose
@@ -125,6 +127,7 @@ def aggregate_paths(
     p_min: float = DEFAULT_P_MIN,
     d_max: float = DEFAULT_D_MAX,
     rule: str = "nearest",
+    p_rel: float = 0.0,
 ) -> nx.DiGraph:
     """Merge paths (each (L_i, 2) pixels) with scores in [0, 1] into a DiGraph (rules above)."""
     if rule not in AGGREGATION_RULES:
@@ -133,6 +136,10 @@ def aggregate_paths(
         scores = np.ones(len(paths))
     if len(scores) != len(paths):
         raise ValueError(f"got {len(paths)} paths but {len(scores)} scores")
+    if not 0.0 <= p_rel <= 1.0:
+        raise ValueError(f"p_rel must be in [0, 1] (a fraction of the best score), got {p_rel}")
+    if p_rel > 0 and len(scores):
+        p_min = min(p_min, p_rel * float(np.max(scores)))
     order = sorted(range(len(paths)), key=lambda i: -float(scores[i]))
     graph = nx.DiGraph()
     positions: list[np.ndarray] = []

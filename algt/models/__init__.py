@@ -72,7 +72,8 @@ that radius of one GT path's (a near-duplicate the aggregation merges): neither 
 ``postprocess:`` section (``POSTPROCESS_DEFAULTS``): ``p_min`` 0.5, ``d_max`` 8.0 px
 (``algt.graph.aggregate`` defaults), ``curve_samples`` 20 (points per decoded Bézier),
 ``aggregation`` nearest (the method's merge rule) | divergence (splits placed where the paths part,
-``algt.graph.aggregate``). ``build_postprocess(cfg)`` takes the run config: its ``postprocess:``
+``algt.graph.aggregate``), ``p_rel`` 0.0 (the method: off; > 0 also keeps the paths scoring >= p_rel x
+the image's best score, so 1 keeps at least the best path). ``build_postprocess(cfg)`` takes the run config: its ``postprocess:``
 section, decoding the representation of its ``model:`` section.
 
 Model contract (``algt.models.algt``): ``model(images)`` with images (B, 3, H, W) float RGB in [0, 1]
@@ -129,7 +130,8 @@ LOSS_DEFAULTS = {"alpha": 5.0, "beta": 1.0, "mask_weight": 1.0, "match_alpha": N
                  "match_anchor": 0.0, "noobject_weight": 1.0, "points_loss": "mse",
                  "ignore_radius": 0.0}
 
-POSTPROCESS_DEFAULTS = {"p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX, "curve_samples": 20, "aggregation": "nearest"}
+POSTPROCESS_DEFAULTS = {"p_min": DEFAULT_P_MIN, "d_max": DEFAULT_D_MAX, "curve_samples": 20, "aggregation": "nearest",
+                        "p_rel": 0.0}
 
 
 def resolve(cfg: dict | None, defaults: dict, section: str) -> dict:

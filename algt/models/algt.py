@@ -230,17 +230,20 @@ class PostProcess(nn.Module):
 
     ``points`` are every query's decoded path in ROI pixels (a polyline's points, or the Bézier
     curve sampled at ``curve_samples`` points), ``scores`` the existence probabilities, ``graph``
-    the paths with score >= p_min aggregated (merge radius d_max px, ``aggregation`` rule) by
-    ``aggregate_paths``. ``representation``: the model's (``Representation.from_config(model_cfg)``).
+    the paths with score >= p_min (or >= p_rel x the image's best score) aggregated (merge radius
+    d_max px, ``aggregation`` rule) by ``aggregate_paths``. ``representation``: the model's
+    (``Representation.from_config(model_cfg)``).
     """
 
     def __init__(self, representation: Representation = Representation(), p_min: float = DEFAULT_P_MIN,
-                 d_max: float = DEFAULT_D_MAX, curve_samples: int = 20, aggregation: str = "nearest"):
+                 d_max: float = DEFAULT_D_MAX, curve_samples: int = 20, aggregation: str = "nearest",
+                 p_rel: float = 0.0):
         super().__init__()
         self.representation = representation
         if aggregation not in AGGREGATION_RULES:
             raise ValueError(f"unknown postprocess.aggregation {aggregation!r}; choose one of {AGGREGATION_RULES}")
         self.p_min, self.d_max, self.curve_samples, self.aggregation = p_min, d_max, curve_samples, aggregation
+        self.p_rel = p_rel
 
     @torch.no_grad()
     def forward(self, outputs: dict[str, torch.Tensor]) -> list[dict]:
@@ -250,6 +253,6 @@ class PostProcess(nn.Module):
         for image_scores, image_params in zip(scores, params):
             paths = [self.representation.decode(p, self.curve_samples) for p in image_params]
             graph: nx.DiGraph = aggregate_paths(paths, image_scores, p_min=self.p_min, d_max=self.d_max,
-                                                     rule=self.aggregation)
+                                                rule=self.aggregation, p_rel=self.p_rel)
             results.append({"points": np.stack(paths), "scores": image_scores, "graph": graph})
         return results

@@ -47,6 +47,21 @@ def test_merge_rules():
     assert g.nodes[17]["score"] == 0.8
 
 
+def test_relative_threshold_keeps_the_best_paths_of_an_unsure_image():
+    """p_rel: a path is kept when its score reaches p_min or p_rel x the image's best score."""
+    trunk = np.stack([np.full(10, 128.0), np.linspace(255, 138, 10)], axis=1)
+    far = trunk + [60.0, 0.0]
+    paths, scores = [trunk, far], [0.3, 0.2]
+    assert aggregate_paths(paths, scores, p_min=0.5).number_of_nodes() == 0  # the method's rule
+    best = aggregate_paths(paths, scores, p_min=0.5, p_rel=1.0)
+    assert best.number_of_nodes() == 10 and {g["score"] for _, g in best.nodes(data=True)} == {0.3}
+    assert aggregate_paths(paths, scores, p_min=0.5, p_rel=0.6).number_of_nodes() == 20  # 0.2 >= 0.6 x 0.3
+    assert aggregate_paths(paths, scores, p_min=0.5, p_rel=0.7).number_of_nodes() == 10
+    assert aggregate_paths(paths, [0.9, 0.6], p_min=0.5, p_rel=0.9).number_of_nodes() == 20  # p_min still keeps 0.6
+    with pytest.raises(ValueError, match="p_rel"):
+        aggregate_paths(paths, scores, p_rel=1.5)
+
+
 def test_resampled_paths_do_not_create_shortcut_splits():
     line = np.stack([np.full(30, 128.0), np.linspace(255, 0, 30)], axis=1)
     g = aggregate_paths([line[::2], line[::3]], d_max=10.0)  # spacing 17.6 and 26.4 px

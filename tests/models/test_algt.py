@@ -85,6 +85,8 @@ def test_postprocess_gives_graphs_in_roi_pixels():
     pos = np.array([first["graph"].nodes[n]["pos"] for n in first["graph"]])
     assert pos.min() >= 0.25 * 256 - 1e-6 and pos.max() <= 0.75 * 256 + 1e-6
     assert second["graph"].number_of_nodes() == 0  # nothing above p_min
+    kept = build_postprocess({"postprocess": {"p_min": 0.5, "p_rel": 1.0}})(outputs)[1]
+    assert kept["graph"].number_of_nodes() > 1  # p_rel 1: the image's best path, however unsure
 
     bezier = build_postprocess({"model": {"representation": "bezier"}, "postprocess": {"curve_samples": 7}})(
         {"pred_logits": torch.ones(1, 1), "pred_points": torch.rand(1, 1, 4, 2)})[0]
