@@ -39,12 +39,14 @@ model:
 # match_anchor 3: plus the distance from a GT path's end to each query's anchor
 # mask_weight 1: the BCE of each lane mask of the mask head (context lanes, ego lanes), at 32x32
 loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor: 3.0}
-# p_min 0.45, d_max 8, aggregation divergence (splits placed where the paths part, algt.graph.aggregate),
-# chosen on two tuning splits (seeds 100 and 101, 200 samples each) that play no part in the reported
-# figures: of p_min 0.3-0.45 x d_max 8/10 x nearest/divergence (bench/diagnose_existence.py, README
-# "Learning"), the setting whose smallest margin over the demo targets, on the mean of both splits, is
-# largest (GEO 0.628/0.627, APLS 0.685, SDA@50 0.528 there; nearest at p_min 0.35: APLS 0.706, SDA@50 0.448)
-postprocess: {p_min: 0.45, d_max: 8.0, curve_samples: 20, aggregation: divergence}
+# p_min 0.55, p_rel 0.6, d_max 8, aggregation divergence (splits placed where the paths part,
+# algt.graph.aggregate; p_rel: a path scoring >= 0.6 x the image's best is kept too, so an unsure
+# image keeps its best paths instead of an empty graph), chosen on two tuning splits (seeds 100 and
+# 101, 200 samples each) that play no part in the reported figures: of p_min 0.35-0.55 x p_rel
+# 0 (plus the best path) / 0.5 / 0.6 / 0.7 (bench/diagnose_existence.py --p-rel, README "Learning"), the
+# setting whose smallest margin over the demo targets, on the mean of both splits, is largest
+# (GEO 0.640/0.645, APLS 0.698, SDA@50 0.537 there; before, p_min 0.45 without p_rel: 0.628/0.627, 0.685, 0.528)
+postprocess: {p_min: 0.55, p_rel: 0.6, d_max: 8.0, curve_samples: 20, aggregation: divergence}
 data:
   batch_size: 8
   num_workers: 0

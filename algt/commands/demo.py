@@ -26,7 +26,7 @@ examples:
 
 def add_arguments(parser) -> None:
     parser.add_argument("--out", default="runs/demo", help="report directory (default runs/demo)")
-    parser.add_argument("--quick", action="store_true", help="the ~3 minute version (400 + 50 samples, 480 steps)")
+    parser.add_argument("--quick", action="store_true", help="the ~3 minute version (400 + 50 samples, 640 steps at 96 px)")
     parser.add_argument("--config", default=None, help="training config (default configs/demo.yaml)")
     parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
     parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")
