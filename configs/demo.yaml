@@ -43,7 +43,7 @@ loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor:
 # algt.graph.aggregate; p_rel: a path scoring >= 0.6 x the image's best is kept too, so an unsure
 # image keeps its best paths instead of an empty graph), chosen on two tuning splits (seeds 100 and
 # 101, 200 samples each) that play no part in the reported figures: of p_min 0.35-0.55 x p_rel
-# 0 (plus the best path) / 0.5 / 0.6 / 0.7 (bench/diagnose_existence.py --p-rel, README "Learning"), the
+# 1 / 0.7 / 0.6 / 0.5 (bench/diagnose_existence.py --p-rel, README "Learning"), the
 # setting whose smallest margin over the demo targets, on the mean of both splits, is largest
 # (GEO 0.640/0.645, APLS 0.698, SDA@50 0.537 there; before, p_min 0.45 without p_rel: 0.628/0.627, 0.685, 0.528)
 postprocess: {p_min: 0.55, p_rel: 0.6, d_max: 8.0, curve_samples: 20, aggregation: divergence}
