@@ -80,6 +80,7 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
         "model_size_px": [int(image.rgb.shape[1]), int(image.rgb.shape[0])],
         "gsd_m_per_px": image.scale * MODEL_GSD, "georeferenced": image.transform is not None, "crs": image.crs,
         "seeding": config.seeding, "candidates_voted": run.voted, "seeds": len(run.seeds),
+        "lane_masks": bool(run.support is not None and run.support.has_lanes),  # the lane probability gated the run
         "poses_driven": len(run.driven), "poses_left": len(run.queue) + len(run.candidates),
         "complete": not run.queue and not run.candidates,
         "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),

@@ -173,6 +173,7 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["model_size_px"] == [512, 512] and summary["tile_id"] == "map_0_0_0"
     assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8  # the default
+    assert summary["lane_masks"] is False  # this model predicts no lane masks
 
 
 def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
