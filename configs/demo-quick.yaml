@@ -8,6 +8,8 @@
 base: demo.yaml
 model:
   input_size: 96
+  enc_layers: 2           # the quick demo keeps the 2/2 transformer it was measured with
+  dec_layers: 2
 # p_min 0.25, p_rel 0.6, d_max 10, nearest: the best APLS of p_min 0.15-0.35 x p_rel 0 / 0.6 / 1 x d_max
 # 8/10 x nearest/divergence on the tune split (0.535) for a 640-step run on 400 samples
 postprocess: {p_min: 0.25, p_rel: 0.6, d_max: 10.0, aggregation: nearest}

@@ -1,7 +1,7 @@
 # The demo (algt demo): about 17 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
-# tokens), a (n_enc, n_dec, c, n_Q) = (2, 2, 128, 20) path predictor with DETR's auxiliary losses
+# tokens), a (n_enc, n_dec, c, n_Q) = (3, 3, 128, 20) path predictor with DETR's auxiliary losses
 # and end-point anchor queries (algt.models.anchors: each query refines a reference path from the
 # ego to a point on the ROI border, and the matching follows the anchors, so the existence head gets
 # a stable target; README "Learning"), a mask head (the lane masks predicted densely from the
@@ -22,8 +22,8 @@ model:
   representation: polyline
   points: 20
   hidden_dim: 128
-  enc_layers: 2
-  dec_layers: 2
+  enc_layers: 3           # 3/3 instead of 2/2: tune APLS 0.570 -> 0.597, SDA@50 0.41 -> 0.45 at 1000 steps (README "Learning")
+  dec_layers: 3
   num_queries: 20
   anchors: border         # end-point anchors: the existence BCE ends at 0.39x its constant prior (was 0.68x)
   nheads: 8
@@ -39,14 +39,14 @@ model:
 # match_anchor 3: plus the distance from a GT path's end to each query's anchor
 # mask_weight 1: the BCE of each lane mask of the mask head (context lanes, ego lanes), at 32x32
 loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor: 3.0}
-# p_min 0.55, p_rel 0.6, d_max 8, aggregation divergence (splits placed where the paths part,
-# algt.graph.aggregate; p_rel: a path scoring >= 0.6 x the image's best is kept too, so an unsure
+# p_min 0.4, p_rel 0.7, d_max 8, aggregation divergence (splits placed where the paths part,
+# algt.graph.aggregate; p_rel: a path scoring >= 0.7 x the image's best is kept too, so an unsure
 # image keeps its best paths instead of an empty graph), chosen on two tuning splits (seeds 100 and
 # 101, 200 samples each) that play no part in the reported figures: of p_min 0.35-0.55 x p_rel
-# 1 / 0.7 / 0.6 / 0.5 (bench/diagnose_existence.py --p-rel, README "Learning"), the
-# setting whose smallest margin over the demo targets, on the mean of both splits, is largest
-# (GEO 0.640/0.645, APLS 0.698, SDA@50 0.537 there; before, p_min 0.45 without p_rel: 0.628/0.627, 0.685, 0.528)
-postprocess: {p_min: 0.55, p_rel: 0.6, d_max: 8.0, curve_samples: 20, aggregation: divergence}
+# 1 / 0.7 / 0.6 / 0.5 (bench/diagnose_existence.py --p-rel, README "Learning"), the setting whose
+# smallest margin over the demo targets, on the mean of both splits, is largest, for this (3, 3)
+# checkpoint (GEO 0.634/0.651, APLS 0.688, SDA@50 0.484 there; with the (2, 2) model's p_min 0.55 / p_rel 0.6: SDA@50 0.428)
+postprocess: {p_min: 0.4, p_rel: 0.7, d_max: 8.0, curve_samples: 20, aggregation: divergence}
 data:
   batch_size: 8
   num_workers: 0
