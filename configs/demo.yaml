@@ -1,4 +1,4 @@
-# The demo (algt demo): about 17 minutes on a 2-core CPU (data included) on the synthetic dataset.
+# The demo (algt demo): about 15 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
 # tokens), a (n_enc, n_dec, c, n_Q) = (3, 3, 128, 20) path predictor with DETR's auxiliary losses
@@ -9,7 +9,7 @@
 # regressor costs ~3x per step on a CPU), point refinement (each polyline point moved by an offset read
 # from the backbone's stride-4/8 maps around it, algt.models.refine), polyline-20, one path stage. Items (image + both lane
 # masks) are made in the model's view and cached in memory, and the weights are channels-last:
-# ~3.5 steps/s of batch 8 on 2 cores after the first epoch (measured 2026-12-16).
+# ~3.9 steps/s of batch 8 on 2 cores over the run (measured 2026-12-16).
 #   algt demo                                     (generates data/, trains, predicts, reports)
 #   algt train --config configs/demo.yaml data.train_dir=DIR data.val_dir=DIR --out runs/x
 model:
