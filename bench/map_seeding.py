@@ -29,7 +29,9 @@ from scipy.spatial import cKDTree
 from scipy.stats import rankdata
 
 from algt.data.extract import array_reader, ego_affine, warp_window
+from algt.data.view import view_extent
 from algt.engine import predict_batch
+from algt.graph import CONTEXT_SIZE
 from algt.inference import load_predictor
 from algt.mapping import gt_in_image_pixels
 from algt.mapping.drive import _roi_affine, seed_poses
@@ -156,7 +158,7 @@ def main() -> None:
             g.nodes[n]["pos"] = np.asarray(g.nodes[n]["pos"][:2], float) @ m[:, :2].T + m[:, 2]
         support.add(m, g)
         if "lane_prob" in g.graph:
-            support.add_lanes(m, g.graph["lane_prob"], float(min(model.input_crop or 512, 512)))
+            support.add_lanes(m, g.graph["lane_prob"], float(view_extent(CONTEXT_SIZE, model.input_crop)))
     support.finalize()
     xy, heading = [], []
     for g in graphs:

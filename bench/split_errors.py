@@ -58,6 +58,7 @@ def main() -> None:
 
     from algt.data.loaders import sample_dir_loader
     from algt.engine import pool_metrics, predict_loader
+    from algt.graph.paths import split_nodes
     from algt.inference import load_predictor
     from algt.metrics import METRIC_NAMES, evaluate_graph
 
@@ -68,7 +69,7 @@ def main() -> None:
     pairs = list(predict_loader(model, postprocess, loader, torch.device("cpu")))
 
     def splits(graph: nx.DiGraph) -> np.ndarray:
-        return np.array([graph.nodes[v]["pos"][:2] for v in graph if graph.out_degree(v) >= 2], float).reshape(-1, 2)
+        return np.array([graph.nodes[v]["pos"][:2] for v in split_nodes(graph)], float).reshape(-1, 2)
 
     counts, distances, tp = Counter(), [], 0
     n_gt = n_pred = 0

@@ -10,14 +10,19 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["View", "view_side", "model_view"]
+__all__ = ["View", "view_extent", "view_side", "model_view"]
 
 View = tuple  # (input_crop, input_size) of the model; None values: no-op
 
 
+def view_extent(side: int, input_crop: int | None) -> int:
+    """Side (context px) of the central square of a context crop of side ``side`` the model sees."""
+    return min(input_crop, side) if input_crop else side
+
+
 def view_side(side: int, input_crop: int | None, input_size: int | None) -> int:
     """Side (px) of the model's view of a context crop of side ``side``."""
-    return input_size or (min(input_crop, side) if input_crop else side)
+    return input_size or view_extent(side, input_crop)
 
 
 def model_view(images: torch.Tensor, input_crop: int | None, input_size: int | None) -> torch.Tensor:

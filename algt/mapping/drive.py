@@ -56,6 +56,7 @@ from algt.data.extract import (
     reach_distances,
     warp_window,
 )
+from algt.data.view import view_extent
 from algt.graph import CONTEXT_SIZE, ROI_OFFSET
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle
@@ -116,6 +117,7 @@ class ModelDriver:
 
     def __init__(self, model, postprocess: Callable, device):
         self.model, self.postprocess, self.device = model, postprocess, device
+        self.lane_extent = float(view_extent(CONTEXT_SIZE, model.input_crop))  # context px its masks cover
 
     def predict(self, contexts: np.ndarray, poses: Sequence[Pose]) -> list[nx.DiGraph]:
         import torch
@@ -128,8 +130,7 @@ class ModelDriver:
         graphs = [p["graph"] for p in out]
         for graph, p in zip(graphs, out):
             if "lane_prob" in p:  # the model's context-lane mask, over its view at the context's centre
-                graph.graph["lane_prob"], graph.graph["lane_extent"] = p["lane_prob"], float(
-                    min(self.model.input_crop or CONTEXT_SIZE, CONTEXT_SIZE))
+                graph.graph["lane_prob"], graph.graph["lane_extent"] = p["lane_prob"], self.lane_extent
         return graphs
 
 

@@ -128,7 +128,7 @@ class LaneSupport:
         self._ratio = (self.votes / seen).astype(np.float32)  # unfiltered: where the seeds go
         self._support = (maximum_filter(self.votes, size=(self.box, self.box, 1), mode="constant") / seen).astype(np.float32)
         if self.has_lanes:
-            self._lanes = (self.lane_sum / np.maximum(self.lane_seen, 1.0)).astype(np.float32)
+            self._lanes = self.lane_sum.astype(np.float64) / np.maximum(self.lane_seen, 1.0)
 
     @property
     def has_lanes(self) -> bool:
@@ -164,7 +164,7 @@ class LaneSupport:
             raise RuntimeError("no lane masks were added (a model without a mask head or regressor)")
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         rows_cols = (xy[:, ::-1] / self.cell - 0.5).T  # cell centres at (i + 0.5) * cell px
-        return map_coordinates(self._lanes.astype(np.float64), rows_cols, order=1, mode="grid-constant", cval=0.0)
+        return map_coordinates(self._lanes, rows_cols, order=1, mode="grid-constant", cval=0.0)
 
     def seeds(self, min_support: float, spacing: float, margin: float = 0.0) -> list[tuple[float, float, float]]:
         """Start poses where the votes peak: every cell and bin whose own vote fraction (votes /
