@@ -1,4 +1,4 @@
-# The demo (algt demo): about 15 minutes on a 2-core CPU (data included) on the synthetic dataset.
+# The demo (algt demo): about 18 minutes on a 2-core CPU (data included) on the synthetic dataset.
 # A small pretrained CPU backbone (EfficientNet-Lite0: ImageNet weights from its PyPI wheel, no
 # download; stem + first 3 stages frozen) at output stride 16 on a 128 px view of the ROI (8x8
 # tokens), a (n_enc, n_dec, c, n_Q) = (3, 3, 128, 20) path predictor with DETR's auxiliary losses
@@ -39,14 +39,15 @@ model:
 # match_anchor 3: plus the distance from a GT path's end to each query's anchor
 # mask_weight 1: the BCE of each lane mask of the mask head (context lanes, ego lanes), at 32x32
 loss: {alpha: 50.0, beta: 1.0, mask_weight: 1.0, match_alpha: 2.0, match_anchor: 3.0}
-# p_min 0.4, p_rel 0.7, d_max 8, aggregation divergence (splits placed where the paths part,
+# p_min 0.35, p_rel 0.7, d_max 8, aggregation divergence (splits placed where the paths part,
 # algt.graph.aggregate; p_rel: a path scoring >= 0.7 x the image's best is kept too, so an unsure
 # image keeps its best paths instead of an empty graph), chosen on two tuning splits (seeds 100 and
 # 101, 200 samples each) that play no part in the reported figures: of p_min 0.35-0.55 x p_rel
 # 1 / 0.7 / 0.6 / 0.5 (bench/diagnose_existence.py --p-rel, README "Learning"), the setting whose
-# smallest margin over the demo targets, on the mean of both splits, is largest, for this (3, 3)
-# checkpoint (GEO 0.634/0.651, APLS 0.688, SDA@50 0.484 there; with the (2, 2) model's p_min 0.55 / p_rel 0.6: SDA@50 0.428)
-postprocess: {p_min: 0.4, p_rel: 0.7, d_max: 8.0, curve_samples: 20, aggregation: divergence}
+# smallest margin over the demo targets, on the mean of both splits, is largest, for this 3800-step
+# checkpoint (GEO 0.671/0.675, APLS 0.737, SDA@50 0.516 there; the 3000-step run's choice, p_min 0.4 /
+# p_rel 0.7, gives 0.677/0.667, 0.730, 0.513 with it)
+postprocess: {p_min: 0.35, p_rel: 0.7, d_max: 8.0, curve_samples: 20, aggregation: divergence}
 data:
   batch_size: 8
   num_workers: 0
@@ -63,5 +64,7 @@ train:
   val_every: 1000
   ckpt_every: 1000
   best_metric: apls
+# 3800 steps (was 3000): on the two tuning splits APLS 0.688 -> 0.730, SDA@50 0.484 -> 0.513 at p_min 0.4 /
+# p_rel 0.7 (README "Learning"), for 3.2 more minutes of the 20-minute budget
 stages:
-  - {name: paths, steps: 3000, losses: {}, freeze_regressor: false}
+  - {name: paths, steps: 3800, losses: {}, freeze_regressor: false}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~15 min)"
+HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~18 min)"
 DESCRIPTION = """\
 Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml)
 on the CPU, predicts the eval split, scores it with the
@@ -18,7 +18,7 @@ official UrbanLaneGraph metrics and writes a report directory:
   data/                the generated samples (reused when the command is run again)
 
 examples:
-  algt demo                       # full demo, about 15 minutes on 2 cores
+  algt demo                       # full demo, about 18 minutes on 2 cores
   algt demo --quick               # about 3 minutes, smaller and weaker: a first look
   algt demo --out runs/demo2 train.lr=3e-4     # config overrides as for 'algt train'
 """
