@@ -52,9 +52,9 @@ def add_arguments(parser) -> None:
                         help="consensus (the default with --checkpoint): the grid poses only vote; seeds where "
                              "their predictions agree, leaves and paths kept while they agree. grid (the default "
                              "with --oracle, which predicts nothing off the lanes): every grid pose is a seed")
-    parser.add_argument("--seed-min-support", type=float, default=0.05,
+    parser.add_argument("--seed-min-support", type=float, default=0.065,
                         help="consensus: lane support of a seed (the fraction of the grid poses seeing a place "
-                             "that predict a lane through it in that direction; default 0.05)")
+                             "that predict a lane through it in that direction; default 0.065)")
     parser.add_argument("--leaf-min-support", type=float, default=0.05,
                         help="consensus: lane support a leaf needs to be driven on (default 0.05)")
     parser.add_argument("--keep-min-support", type=float, default=0.01,
@@ -64,7 +64,9 @@ def add_arguments(parser) -> None:
                         help="consensus with a model that predicts lane masks (mask head or ego-lane "
                              "regressor): seeds, driven leaves and kept nodes need this lane probability, "
                              "the candidates' stitched context-lane masks (default 0.3; 0: off)")
-    parser.add_argument("--merge-radius", type=float, default=6.0, help="node fusion radius in px (default 6)")
+    parser.add_argument("--merge-radius", type=float, default=None,
+                        help="node fusion radius in px (default 10 with a model, whose predictions of one "
+                             "lane from different poses lie a few px apart; 6 with --oracle)")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
@@ -92,6 +94,8 @@ def run(args) -> int:
     for name in ("seed_min_support", "leaf_min_support", "keep_min_support", "lane_min_prob"):
         if not getattr(args, name) >= 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0 (a fraction), got {getattr(args, name)}")
+    if args.merge_radius is not None and not args.merge_radius > 0:
+        raise ValueError(f"--merge-radius must be > 0 px, got {args.merge_radius}")
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)

@@ -68,6 +68,7 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
              **(identity or {})}
     t0 = time.perf_counter()
     run = MapRun(image.rgb, driver, config, out_dir / OUTPUT_FILES["state"], ident)
+    config = run.config  # with the driver's defaults filled in
     run.run(progress)
     graph_img = run.graph.to_networkx()
     graph_city = run.graph.to_networkx(offset=(ox, oy))

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import pickle
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol, Sequence
 
@@ -76,7 +76,7 @@ class MapConfig:
 
     seed_spacing: int = 96
     seed_headings: int = 8
-    merge_radius: float = 6.0
+    merge_radius: float | None = None  # node fusion (px); None: the driver's default_merge_radius
     max_poses: int = 20000
     batch_size: int = 16
     margin: int = 8  # poses closer than this to the image border are not driven
@@ -86,7 +86,7 @@ class MapConfig:
     #                               it, with an outgoing edge within revisit_angle) is not driven
     checkpoint_every: int = 4  # batches between state checkpoints
     seeding: str = "consensus"  # "consensus" or "grid" (module docstring)
-    seed_min_support: float = 0.05  # consensus: a support peak this high is a seed
+    seed_min_support: float = 0.065  # consensus: a support peak this high is a seed
     keep_min_support: float = 0.01  # consensus: a predicted path is cut where its support drops below
     leaf_min_support: float = 0.05  # consensus: a leaf with less support is not driven on
     lane_min_prob: float = 0.3  # consensus with a lane-mask model: nodes, leaves and seeds need this lane probability
@@ -101,10 +101,13 @@ class MapConfig:
         for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "seed_nms_radius", "lane_min_prob"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.merge_radius is not None and not self.merge_radius > 0:
+            raise ValueError(f"merge_radius must be > 0 px, got {self.merge_radius}")
 
 
 class Driver(Protocol):
-    """Successor graphs (ROI pixels) for a batch of context crops and their poses."""
+    """Successor graphs (ROI pixels) for a batch of context crops and their poses; a driver may set
+    ``default_merge_radius`` (px), the fusion radius of a run whose config leaves it None (else 6)."""
 
     def predict(self, contexts: np.ndarray, poses: Sequence[Pose]) -> list[nx.DiGraph]: ...
 
@@ -114,6 +117,11 @@ class ModelDriver:
     model with lane masks adds its context-lane probability to each graph's attributes
     (``graph.graph["lane_prob"]``, (s, s), over the ``graph.graph["lane_extent"]`` px square at the
     context's centre)."""
+
+    # one lane predicted from different poses lands a few px apart: a wider fusion radius than the
+    # oracle's merges those near-duplicates (README "algt map": 6 -> 10 px on the seed-0 tiles,
+    # GEO precision +0.04, APLS +0.04)
+    default_merge_radius = 10.0
 
     def __init__(self, model, postprocess: Callable, device):
         self.model, self.postprocess, self.device = model, postprocess, device
@@ -142,6 +150,10 @@ class OracleDriver:
     than ``max_angle``; its successor tree within 300 px, cropped to the ROI, is the answer (the
     same target the samples carry). Gives the aggregation's upper bound.
     """
+
+    # GT paths agree exactly; a wider radius fuses lanes that meet at junctions (10 px: APLS 0.847 -> 0.807
+    # on the seed-0 austin tile)
+    default_merge_radius = 6.0
 
     def __init__(self, gt: nx.DiGraph, snap_radius: float = 68.0, max_angle: float = math.pi / 3):
         self.gt = gt
@@ -208,6 +220,8 @@ class MapRun:
 
     def __post_init__(self):
         h, w = self.image.shape[:2]
+        if self.config.merge_radius is None:
+            self.config = replace(self.config, merge_radius=float(getattr(self.driver, "default_merge_radius", 6.0)))
         self.reader = array_reader(self.image)
         self.graph = GlobalGraph(self.config.merge_radius)
         grid = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings, self.config.margin)

@@ -79,7 +79,7 @@ def test_oracle_maps_a_tile_and_writes_every_output(tile, tmp_path):
     assert json.loads((tmp_path / "map" / "summary.json").read_text())["nodes"] == summary["nodes"]
 
 
-@pytest.mark.parametrize("kill_at", [40, 240])  # while the grid poses vote (200 of them), while driving
+@pytest.mark.parametrize("kill_at", [40, 220])  # while the grid poses vote (200 of them), while driving
 def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
     root, entry = tile
     gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
@@ -174,6 +174,23 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
     assert summary["model_size_px"] == [512, 512] and summary["tile_id"] == "map_0_0_0"
     assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8  # the default
     assert summary["lane_masks"] is False  # this model predicts no lane masks
+    assert summary["config"]["merge_radius"] == 10.0  # a model's predictions fuse wider than the oracle's
+
+
+def test_the_merge_radius_defaults_to_the_drivers_and_an_explicit_one_wins(tile):
+    root, entry = tile
+    gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
+    image = load_aerial_image(root / entry["image"]).rgb
+
+    class WideDriver(OracleDriver):
+        default_merge_radius = 9.0
+
+    assert MapRun(image, OracleDriver(gt)).graph.merge_radius == 6.0
+    run = MapRun(image, WideDriver(gt))
+    assert run.config.merge_radius == run.graph.merge_radius == 9.0
+    assert MapRun(image, WideDriver(gt), MapConfig(merge_radius=4.0)).graph.merge_radius == 4.0
+    with pytest.raises(ValueError, match="merge_radius must be > 0"):
+        MapConfig(merge_radius=0.0)
 
 
 def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
@@ -196,6 +213,8 @@ def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
     assert "no 'pos'" in capsys.readouterr().err
     assert main(["map", image, "--checkpoint", str(checkpoint), "--out", str(tmp_path / "e"), "--gsd", "-1"]) == 2
     assert "--gsd must be a positive" in capsys.readouterr().err
+    assert main(["map", image, "--checkpoint", str(checkpoint), "--out", str(tmp_path / "f"), "--merge-radius", "0"]) == 2
+    assert "--merge-radius must be > 0" in capsys.readouterr().err
 
 
 def test_geojson_in_the_crs_of_a_georeferenced_image(tmp_path):
