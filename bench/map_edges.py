@@ -25,18 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algt.graph.io import safe_load_pickle  # noqa: E402
 from algt.mapping import gt_in_image_pixels  # noqa: E402
 from algt.mapping.graph import GlobalGraph  # noqa: E402
-from algt.mapping.gt import load_tile_gt  # noqa: E402
-
-
-def lane_points(gt) -> tuple[np.ndarray, np.ndarray]:
-    """GT lane points every ~1 px ``(P, 2)`` and their directions ``(P,)`` (rad)."""
-    pts, heading = [], []
-    for u, v in gt.edges:
-        p, q = np.asarray(gt.nodes[u]["pos"][:2], float), np.asarray(gt.nodes[v]["pos"][:2], float)
-        k = max(int(np.hypot(*(q - p))), 1)
-        pts.append(p + np.linspace(0.0, 1.0, k + 1)[:, None] * (q - p))
-        heading.append(np.full(k + 1, math.atan2(q[1] - p[1], q[0] - p[0])))
-    return np.concatenate(pts), np.concatenate(heading)
+from algt.mapping.gt import lane_points, load_tile_gt  # noqa: E402
 
 
 def near_lane(tree: cKDTree, lane_heading: np.ndarray, xy: np.ndarray, heading: np.ndarray,

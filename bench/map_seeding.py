@@ -35,7 +35,7 @@ from algt.graph import CONTEXT_SIZE
 from algt.inference import load_predictor
 from algt.mapping import gt_in_image_pixels
 from algt.mapping.drive import _roi_affine, seed_poses
-from algt.mapping.gt import load_tile_gt
+from algt.mapping.gt import lane_points, load_tile_gt
 from algt.mapping.io import load_aerial_image
 from algt.mapping.support import LaneSupport
 
@@ -54,13 +54,7 @@ class LaneIndex:
     """GT lane points every px with their directions: distance to the nearest same-direction lane."""
 
     def __init__(self, gt: nx.DiGraph):
-        pts, heading = [], []
-        for u, v in gt.edges:
-            p, q = np.asarray(gt.nodes[u]["pos"][:2], float), np.asarray(gt.nodes[v]["pos"][:2], float)
-            k = max(int(np.hypot(*(q - p))), 1)
-            pts.append(p + np.linspace(0, 1, k + 1)[:, None] * (q - p))
-            heading.append(np.full(k + 1, math.atan2(q[1] - p[1], q[0] - p[0])))
-        self.xy, self.heading = np.concatenate(pts), np.concatenate(heading)
+        self.xy, self.heading = lane_points(gt)
         self.tree = cKDTree(self.xy)
 
     def distance(self, xy: np.ndarray, heading: np.ndarray, max_angle=math.radians(30), cap=60.0) -> np.ndarray:

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import os
+import math
 from pathlib import Path
 
 import networkx as nx
+import numpy as np
 
 from algt.graph.io import GraphFileError, load_graph_pickle, node_positions, safe_load_pickle
 
-__all__ = ["load_tile_gt"]
+__all__ = ["lane_points", "load_tile_gt"]
 
 
 def load_tile_gt(path: str | os.PathLike, tile: str) -> nx.DiGraph:
@@ -43,3 +45,16 @@ def _checked(graph: nx.Graph, source: str) -> nx.Graph:
         raise GraphFileError(f"{source}: expected a networkx graph, got {type(graph).__name__}")
     node_positions(graph, source)  # raises naming the node without a usable pos
     return graph
+
+
+def lane_points(graph: nx.DiGraph, step: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Points along every edge of ``graph`` about ``step`` px apart, ends included: ``(P, 2)``
+    positions (the graph's pixels) and ``(P,)`` directions (rad, ``atan2(dy, dx)`` of the edge)."""
+    pts, heading = [np.zeros((0, 2))], [np.zeros(0)]
+    for u, v in graph.edges:
+        p = np.asarray(graph.nodes[u]["pos"][:2], dtype=np.float64)
+        q = np.asarray(graph.nodes[v]["pos"][:2], dtype=np.float64)
+        k = max(int(np.hypot(*(q - p)) / step), 1)
+        pts.append(p + np.linspace(0.0, 1.0, k + 1)[:, None] * (q - p))
+        heading.append(np.full(k + 1, math.atan2(q[1] - p[1], q[0] - p[0])))
+    return np.concatenate(pts), np.concatenate(heading)
