@@ -49,14 +49,14 @@ def map_figure(model, postprocess, crops: list[Path], out: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from algt.mapping import MapConfig, ModelDriver, map_image
+    from algt.mapping import ModelDriver, map_image
 
     driver = ModelDriver(model, postprocess, torch.device("cpu"))
     fig, axes = plt.subplots(2, len(crops), figsize=(2.6 * len(crops), 5.6), squeeze=False)
     with tempfile.TemporaryDirectory() as tmp:
         for k, path in enumerate(crops):
             sid = path.name.removesuffix("-rgb.png")
-            summary = map_image(path, Path(tmp) / sid, driver, config=MapConfig())
+            summary = map_image(path, Path(tmp) / sid, driver)
             viz = path.with_name(f"{sid}-viz.png")
             axes[0, k].imshow(np.asarray(Image.open(viz if viz.is_file() else path).convert("RGB")))
             axes[0, k].set_title(sid.split("_")[0], fontsize=9)
