@@ -10,19 +10,21 @@ query returns its results in the order of one depth-first walk (children last to
 the tree with libspatialindex costs ~7 µs per insert; this module replays the same insertion
 algorithm in compiled code and returns each point's position in that walk.
 
-What is replayed (libspatialindex 1.9 - 2.1, ``RV_RSTAR``; checked against the installed ``rtree``
-in ``tests/metrics/test_rstar.py``):
+What is replayed (libspatialindex 2.1, which the pinned rtree 1.4.1 bundles, ``RV_RSTAR``;
+checked against the installed ``rtree`` in ``tests/metrics/test_rstar.py``; the golden values,
+made with rtree 1.0.1, agree on every case):
 
 - choose subtree: above the leaves' parents the child of least area enlargement (ties: least
   area); in a node whose children are leaves, the child of zero enlargement with least area if
   there is one, else among the 32 of least enlargement (stable order) the one of least overlap
   enlargement (ties: least enlargement, then least area);
 - overflow (101 entries) of a non-root node, first time at its level in this insertion: the node
-  keeps the 71 entries nearest to its MBR's centre (in increasing distance, a stable sort) and the
-  30 farthest are re-inserted at that level, nearest of them first; any other overflow: the R* split (axis of least margin sum, distribution of least
-  overlap then least area; the sorts are C ``qsort`` calls on glibc, a stable merge sort, so each
-  inherits the previous order on ties), the left group keeping the node's place in its parent, the
-  right group appended to the parent; a root split makes a new root.
+  keeps the 71 entries nearest to its MBR's centre (in increasing distance, a stable sort) and
+  the 30 farthest are re-inserted at that level, nearest of them first; any other overflow: the
+  R* split (axis of least margin sum, distribution of least overlap then least area), the left
+  group keeping the node's place in its parent, the right group appended to the parent; a root
+  split makes a new root. The sorts are C ``qsort`` calls, a stable merge sort on glibc <= 2.36,
+  so each inherits the previous order on ties; so are the sorts here.
 - MBRs are always the exact bounding boxes of their children (libspatialindex recomputes them
   whenever they may have changed), so they are recomputed or extended here, not tracked lazily.
 """
