@@ -52,10 +52,10 @@ import itertools
 import math
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import KDTree
 
 from ._arrays import GraphArrays, undirected_csr
+from ._shortest_paths import chain_graph, distances_from
 
 __all__ = ["apls", "apls_values", "order_sensitive", "MetricGraph", "TooManyOrders"]
 
@@ -407,18 +407,20 @@ def _path_similarity(native, prime, where: np.ndarray) -> float:
 
     ``native``: CSR of the source graph; ``prime``: CSR of the graph the source nodes were
     inserted into; ``where[j]``: source node j's index there (-1: not snapped). Shortest paths
-    are computed in blocks of source rows, ``(rows, nodes)`` distance blocks of at most
+    (:mod:`._shortest_paths`: scipy's Dijkstra values, walking the lanes' chains instead of
+    heaping every node) are computed in blocks of source rows, ``(rows, nodes)`` distance blocks of at most
     :data:`BLOCK_ENTRIES` entries, so memory stays bounded whatever the graph sizes.
     """
     n = native.shape[0]
     rows_per_block = max(1, BLOCK_ENTRIES // max(n, prime.shape[0], 1))
+    native_chains, prime_chains = chain_graph(native), chain_graph(prime)
     present = where >= 0
     idx = np.maximum(where, 0)
     total = 0.0
     count = 0
     for r0 in range(0, n, rows_per_block):
         rows = np.arange(r0, min(n, r0 + rows_per_block))
-        dist_native = dijkstra(native, directed=True, indices=rows)
+        dist_native = distances_from(native_chains, rows)
         reachable = np.isfinite(dist_native)
         reachable[np.arange(len(rows)), rows] = False
         # start nodes that failed to snap: every reachable end counts 1
@@ -430,7 +432,7 @@ def _path_similarity(native, prime, where: np.ndarray) -> float:
             continue
         native_rows = dist_native[present[rows]]
         considered = np.isfinite(native_rows) & (native_rows >= MIN_PATH_LENGTH)
-        dist_prime = dijkstra(prime, directed=True, indices=where[snapped_rows])
+        dist_prime = distances_from(prime_chains, where[snapped_rows])
         other = dist_prime[:, idx]
         other[:, ~present] = np.inf
         with np.errstate(invalid="ignore", divide="ignore"):
