@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import heapq
+
 import numba
 import numpy as np
 
@@ -114,48 +116,9 @@ def chain_graph(csr) -> ChainGraph:
 
 
 @numba.njit(cache=True)
-def _heap_push(keys, items, size, key, item):
-    i = size
-    while i > 0:
-        parent = (i - 1) // 2
-        if keys[parent] <= key:
-            break
-        keys[i] = keys[parent]
-        items[i] = items[parent]
-        i = parent
-    keys[i] = key
-    items[i] = item
-    return size + 1
-
-
-@numba.njit(cache=True)
-def _heap_pop(keys, items, size):
-    key = keys[0]
-    item = items[0]
-    size -= 1
-    last_key = keys[size]
-    last_item = items[size]
-    i = 0
-    while True:
-        child = 2 * i + 1
-        if child >= size:
-            break
-        if child + 1 < size and keys[child + 1] < keys[child]:
-            child += 1
-        if keys[child] >= last_key:
-            break
-        keys[i] = keys[child]
-        items[i] = items[child]
-        i = child
-    keys[i] = last_key
-    items[i] = last_item
-    return key, item, size
-
-
-@numba.njit(cache=True)
-def _relax_chain(c, start_value, node_offset, chain_end, chain_nodes, chain_weights, dist, keys, items, size):
-    """Walk chain ``c`` from its start hub at distance ``start_value``; push its end hub when
-    improved. Returns the heap size."""
+def _relax_chain(c, start_value, node_offset, chain_end, chain_nodes, chain_weights, dist, heap):
+    """Walk chain ``c`` from its start hub at distance ``start_value``; push its end hub onto
+    ``heap`` when improved."""
     lo = node_offset[c]
     hi = node_offset[c + 1]
     w = lo + c
@@ -164,33 +127,29 @@ def _relax_chain(c, start_value, node_offset, chain_end, chain_nodes, chain_weig
         acc += chain_weights[w + q - lo]
         v = chain_nodes[q]
         if acc >= dist[v]:
-            return size  # the other side is nearer from here on
+            return  # the other side is nearer from here on
         dist[v] = acc
     acc += chain_weights[w + hi - lo]
     e = chain_end[c]
     if acc < dist[e]:
         dist[e] = acc
-        size = _heap_push(keys, items, size, acc, e)
-    return size
+        heapq.heappush(heap, (acc, e))
 
 
 @numba.njit(cache=True)
 def _distances(num_nodes, is_hub, node_offset, chain_hub, chain_end, chain_nodes, chain_weights, hub_first,
                hub_count, node_chain, node_position, sources):
     out = np.full((len(sources), num_nodes), np.inf)
-    capacity = len(chain_end) + 4  # a push per chain walked to its end, plus the source's two
-    keys = np.empty(capacity)
-    items = np.empty(capacity, dtype=np.int64)
     settled = np.zeros(num_nodes, dtype=np.bool_)
     settled_list = np.empty(num_nodes, dtype=np.int64)
     for r in range(len(sources)):
         dist = out[r]
         s = sources[r]
         dist[s] = 0.0
-        size = 0
-        if is_hub[s]:
-            size = _heap_push(keys, items, size, 0.0, s)
-        else:  # walk the source's chain both ways, then go on from its two hubs
+        heap = [(0.0, s)]
+        if not is_hub[s]:
+            heap.pop()  # (typed by its first item)
+            # walk the source's chain both ways, then go on from its two hubs
             c = node_chain[s]
             lo = node_offset[c]
             hi = node_offset[c + 1]
@@ -204,7 +163,7 @@ def _distances(num_nodes, is_hub, node_offset, chain_hub, chain_end, chain_nodes
             e = chain_end[c]
             if acc < dist[e]:
                 dist[e] = acc
-                size = _heap_push(keys, items, size, acc, e)
+                heapq.heappush(heap, (acc, e))
             acc = 0.0
             for q in range(p - 1, lo - 1, -1):
                 acc += chain_weights[w + q + 1 - lo]
@@ -214,18 +173,17 @@ def _distances(num_nodes, is_hub, node_offset, chain_hub, chain_end, chain_nodes
             h = chain_hub[c]
             if acc < dist[h]:
                 dist[h] = acc
-                size = _heap_push(keys, items, size, acc, h)
+                heapq.heappush(heap, (acc, h))
         num_settled = 0
-        while size > 0:
-            d, h, size = _heap_pop(keys, items, size)
+        while heap:
+            d, h = heapq.heappop(heap)
             if settled[h] or d > dist[h]:
                 continue
             settled[h] = True
             settled_list[num_settled] = h
             num_settled += 1
             for c in range(hub_first[h], hub_first[h] + hub_count[h]):
-                size = _relax_chain(c, d, node_offset, chain_end, chain_nodes, chain_weights, dist, keys,
-                                    items, size)
+                _relax_chain(c, d, node_offset, chain_end, chain_nodes, chain_weights, dist, heap)
         for k in range(num_settled):
             settled[settled_list[k]] = False
     return out
