@@ -129,7 +129,7 @@ def main() -> None:
         gt, pred = synthetic_tile(size)
         rows.append((f"synthetic-{size}", gt, pred))
 
-    if rows:  # load (in a fresh install: compile, ~13 s once) the GEO/TOPO kernels before timing
+    if rows:  # load (in a fresh install: compile, ~15 s once) the metric kernels before timing
         geo_topo_metrics(rows[0][1], rows[0][2])
     print(f"{'case':28s} {'nodes':>11s} {'GEO/TOPO':>9s} {'APLS':>8s} {'IoU':>6s} {'SDA':>5s} {'total':>8s}"
           f" {'APLS ' + args.baseline:>13s} {'ratio':>6s}   (ms)")
