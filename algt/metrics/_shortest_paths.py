@@ -35,8 +35,8 @@ class ChainGraph(NamedTuple):
     ``chain_nodes[node_offset[c]:node_offset[c + 1]]`` and ends at hub ``chain_end[c]``; its
     ``L + 1`` edge weights, in walking order, are ``chain_weights[node_offset[c] + c:][:L + 1]``.
     Hub ``h``'s chains are ``hub_first[h]`` .. ``hub_first[h] + hub_count[h] - 1``; every chain
-    node lies on ``node_chain[v]`` at position ``node_position[v]``. Every chain is listed once
-    from each end.
+    node lies on ``node_chain[v]`` at position ``node_position[v]``. Each chain appears twice,
+    once per end.
     """
 
     num_nodes: int
