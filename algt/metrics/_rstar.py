@@ -391,7 +391,8 @@ def _build(points):
                     tree_box[p, path_slot[d - 1]] = tree_mbr[m]
                     _recompute_mbr(tree_box, tree_count, tree_mbr, p)
                 # then the right group goes into the parent
-                lx, ly, hx, hy = tree_mbr[sibling, 0], tree_mbr[sibling, 1], tree_mbr[sibling, 2], tree_mbr[sibling, 3]
+                lx, ly = tree_mbr[sibling, 0], tree_mbr[sibling, 1]
+                hx, hy = tree_mbr[sibling, 2], tree_mbr[sibling, 3]
                 child = sibling
                 depth -= 1
     return root, tree_level, tree_count, tree_child
