@@ -22,7 +22,7 @@ from algt.mapping.drive import MapConfig, MapRun, ModelDriver, OracleDriver
 from algt.mapping.io import MODEL_GSD, load_aerial_image, write_full_lgp, write_geojson, write_overlay
 from algt.metrics.full import parse_tile_id
 
-__all__ = ["map_image", "default_tile_id", "MapConfig", "ModelDriver", "OracleDriver", "OUTPUT_FILES"]
+__all__ = ["map_image", "map_array", "default_tile_id", "MapConfig", "ModelDriver", "OracleDriver", "OUTPUT_FILES"]
 
 OUTPUT_FILES = {"full_lgp": "full_lgp.pickle", "geojson": "graph.geojson", "overlay": "overlay.png",
                 "summary": "summary.json", "state": "map-state.pkl"}
@@ -91,6 +91,21 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     }
     atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
     return summary
+
+
+def map_array(rgb: np.ndarray, driver, config: MapConfig | None = None,
+              progress: Callable[[int, int], None] | None = None) -> nx.DiGraph:
+    """The lane graph of one image held in memory, nothing written.
+
+    Args:
+        rgb: ``(H, W, 3)`` uint8 RGB at the model's 0.15 m/px.
+        driver: :class:`ModelDriver` or :class:`OracleDriver`.
+    Returns:
+        a DiGraph whose nodes carry ``pos`` (float64 ``[x, y]``, image pixels).
+    """
+    run = MapRun(np.ascontiguousarray(rgb), driver, config or MapConfig())
+    run.run(progress)
+    return run.graph.to_networkx()
 
 
 def gt_in_image_pixels(graph: nx.DiGraph, tile: str) -> nx.DiGraph:
