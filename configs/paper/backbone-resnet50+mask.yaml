@@ -1,5 +1,5 @@
 # The ablation row "ResNet-50" (backbone-resnet50.yaml) with algt's mask head, the change that made
-# the demo learn fastest (README "Learning"): without the PSPNet ego-lane regressor nothing
+# the demo learn fastest (docs/learning.md): without the PSPNet ego-lane regressor nothing
 # supervises the features densely, so a light head predicts the context- and ego-lane masks (the
 # regressor's targets) from the encoder output, and the existence head also reads the predicted
 # ego-lane probability under each query's path. Not the method: backbone-resnet50.yaml stays the
