@@ -1,0 +1,167 @@
+"""Reading a big aerial image by windows, resampled to the model's 0.15 m/px.
+
+A (Geo)TIFF or any other raster GDAL reads is opened with rasterio and only the window asked for
+is read (:meth:`WindowedImage.read`), so memory is bounded by the window, not the image. A
+PNG/JPEG (small enough to decode whole) is loaded once with
+:func:`algt.mapping.io.load_aerial_image` and cut. Both give model pixels with the geometry of
+:class:`algt.mapping.io.AerialImage`: model pixel ``(x, y)`` is source pixel
+``((x + 0.5) * w / W - 0.5, (y + 0.5) * h / H - 0.5)`` for a ``w x h`` source and ``W x H`` model size.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from algt.mapping.io import MODEL_GSD, AerialImage, load_aerial_image
+
+__all__ = ["WindowedImage", "open_windowed", "model_size"]
+
+_RASTERIO_SUFFIXES = (".tif", ".tiff", ".vrt", ".jp2", ".img")
+
+
+def _checked_gsd(gsd: float | None, path: Path) -> float:
+    gsd = MODEL_GSD if gsd is None else float(gsd)
+    if not (math.isfinite(gsd) and gsd > 0):
+        raise ValueError(f"--gsd must be a positive number of metres per pixel, got {gsd}")
+    return gsd
+
+
+def _georeference(src, path: Path, gsd: float | None):
+    """``(transform, crs, gsd)`` of an open rasterio dataset, with the checks of
+    :func:`algt.mapping.io.load_aerial_image` (north-up, square pixels, metric CRS or ``gsd``)."""
+    t, crs = src.transform, src.crs
+    if crs is None:
+        return None, None, gsd
+    if t.b != 0 or t.d != 0:
+        raise ValueError(f"{path}: rotated or sheared GeoTIFF (transform {tuple(t)[:6]}): "
+                         "warp it north-up first (e.g. gdalwarp)")
+    if not math.isclose(abs(t.a), abs(t.e), rel_tol=1e-6):
+        raise ValueError(f"{path}: pixels are not square ({abs(t.a)} x {abs(t.e)} CRS units): "
+                         "resample it to square pixels first")
+    if gsd is None:
+        if crs.is_geographic:
+            raise ValueError(f"{path}: the CRS {crs} is geographic (degrees): give the resolution "
+                             "with --gsd, or reproject to a metric CRS")
+        gsd = float(abs(t.a) * crs.linear_units_factor[1])
+    return (t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), gsd
+
+
+class WindowedImage:
+    """An aerial image read by windows of model pixels (0.15 m/px).
+
+    Attributes:
+        width, height: model size in px (``round(source side * gsd / 0.15)``).
+        info: an :class:`AerialImage` describing the image (scale, source size, georeference)
+            whose ``rgb`` is a zero-byte ``(height, width, 3)`` view: what the geodata writers
+            need, without the pixels.
+    """
+
+    def __init__(self, path: str | os.PathLike, gsd: float | None = None):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"{self.path}: image not found")
+        self._src = self._array = None
+        transform = crs = None
+        if self.path.suffix.lower() in _RASTERIO_SUFFIXES:
+            import rasterio
+            from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", NotGeoreferencedWarning)
+                    self._src = rasterio.open(self.path)
+            except RasterioIOError as exc:
+                raise ValueError(f"{self.path}: not a readable image (PNG, JPEG or TIFF): {exc}") from exc
+            if self._src.count < 3:
+                raise ValueError(f"{self.path}: expected an RGB image with 3 bands, got {self._src.count}")
+            if self._src.dtypes[0] != "uint8":
+                raise ValueError(f"{self.path}: expected 8-bit colour, got {self._src.dtypes[0]}")
+            transform, crs, gsd = _georeference(self._src, self.path, gsd)
+            gsd = _checked_gsd(gsd, self.path)
+            w, h = self._src.width, self._src.height
+            scale = gsd / MODEL_GSD
+            self.width, self.height = (w, h) if abs(scale - 1) <= 1e-9 else \
+                (max(1, round(w * scale)), max(1, round(h * scale)))
+        else:
+            image = load_aerial_image(self.path, gsd)
+            self._array = image.rgb
+            transform, crs, scale, (w, h) = image.transform, image.crs, image.scale, image.source_size
+            self.height, self.width = self._array.shape[:2]
+        empty = np.broadcast_to(np.zeros((1, 1, 3), dtype=np.uint8), (self.height, self.width, 3))
+        self.info = AerialImage(empty, scale, (w, h), transform, crs)
+
+    def read(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """The ``(y1 - y0, x1 - x0, 3)`` uint8 RGB of the model-px box ``(x0, y0, x1, y1)``
+        (inside the image)."""
+        x0, y0, x1, y1 = (int(v) for v in box)
+        if not (0 <= x0 < x1 <= self.width and 0 <= y0 < y1 <= self.height):
+            raise ValueError(f"window {box} is not inside the {self.width} x {self.height} px image")
+        if self._array is not None:
+            return np.ascontiguousarray(self._array[y0:y1, x0:x1])
+        from rasterio.enums import Resampling
+        from rasterio.windows import Window
+
+        (w, h), (mw, mh) = self.info.source_size, (self.width, self.height)
+        if (w, h) == (mw, mh):
+            data = self._src.read([1, 2, 3], window=Window(x0, y0, x1 - x0, y1 - y0))
+        else:  # a fractional source window, resampled by GDAL to exactly the model box
+            sx, sy = w / mw, h / mh
+            window = Window(x0 * sx, y0 * sy, (x1 - x0) * sx, (y1 - y0) * sy)
+            resampling = Resampling.average if sx > 1 else Resampling.bilinear
+            data = self._src.read([1, 2, 3], window=window, out_shape=(3, y1 - y0, x1 - x0),
+                                  resampling=resampling)
+        return np.ascontiguousarray(np.moveaxis(data, 0, -1))
+
+    def thumbnail(self, max_side: int) -> tuple[np.ndarray, float]:
+        """The whole image at most ``max_side`` px on its longer side (read decimated: bounded
+        memory) and its scale (thumbnail px per model px)."""
+        scale = min(1.0, max_side / max(self.width, self.height))
+        size = (max(1, round(self.width * scale)), max(1, round(self.height * scale)))
+        if self._array is not None:
+            return cv2.resize(self._array, size, interpolation=cv2.INTER_AREA), scale
+        from rasterio.enums import Resampling
+
+        data = self._src.read([1, 2, 3], out_shape=(3, size[1], size[0]), resampling=Resampling.average)
+        return np.ascontiguousarray(np.moveaxis(data, 0, -1)), scale
+
+    def close(self) -> None:
+        if self._src is not None:
+            self._src.close()
+            self._src = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def open_windowed(path: str | os.PathLike, gsd: float | None = None) -> WindowedImage:
+    """Open ``path`` for windowed reading (raises FileNotFoundError / ValueError naming it)."""
+    return WindowedImage(path, gsd)
+
+
+def model_size(path: str | os.PathLike, gsd: float | None = None) -> tuple[int, int]:
+    """``(width, height)`` of the image in model px, without decoding its pixels (the header of a
+    raster GDAL reads, of a PNG/JPEG with Pillow). Raises FileNotFoundError / ValueError."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: image not found")
+    if path.suffix.lower() in _RASTERIO_SUFFIXES:
+        with WindowedImage(path, gsd) as image:
+            return image.width, image.height
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+    except (UnidentifiedImageError, OSError) as exc:
+        raise ValueError(f"{path}: not a readable image (PNG, JPEG or TIFF): {exc}") from None
+    scale = _checked_gsd(gsd, path) / MODEL_GSD
+    return (w, h) if abs(scale - 1) <= 1e-9 else (max(1, round(w * scale)), max(1, round(h * scale)))
