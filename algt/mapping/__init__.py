@@ -19,12 +19,13 @@ import numpy as np
 
 from algt.fileio import atomic_write, make_directory, remove_stale_temporaries
 from algt.mapping.drive import MapConfig, MapRun, ModelDriver, OracleDriver
-from algt.mapping.io import MODEL_GSD, load_aerial_image, write_full_lgp, write_geojson, write_overlay
+from algt.mapping.geodata import write_geodata
+from algt.mapping.io import MODEL_GSD, load_aerial_image, write_full_lgp, write_overlay
 from algt.metrics.full import parse_tile_id
 
 __all__ = ["map_image", "map_array", "default_tile_id", "MapConfig", "ModelDriver", "OracleDriver", "OUTPUT_FILES"]
 
-OUTPUT_FILES = {"full_lgp": "full_lgp.pickle", "geojson": "graph.geojson", "overlay": "overlay.png",
+OUTPUT_FILES = {"full_lgp": "full_lgp.pickle", "overlay": "overlay.png",
                 "summary": "summary.json", "state": "map-state.pkl"}
 
 
@@ -73,13 +74,14 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     graph_img = run.graph.to_networkx()
     graph_city = run.graph.to_networkx(offset=(ox, oy))
     write_full_lgp(out_dir / OUTPUT_FILES["full_lgp"], graph_city, city, split, tile)
-    write_geojson(out_dir / OUTPUT_FILES["geojson"], graph_img, image)
+    geodata = write_geodata(out_dir, graph_img, image)  # graph.gpkg, and graph.geojson when georeferenced
     write_overlay(out_dir / OUTPUT_FILES["overlay"], image.rgb, graph_img, gt=gt_overlay)
     summary = {
         "image": str(image_path), "tile_id": tile, "city": city, "split": split,
         "image_size_px": [int(image.source_size[0]), int(image.source_size[1])],
         "model_size_px": [int(image.rgb.shape[1]), int(image.rgb.shape[0])],
         "gsd_m_per_px": image.scale * MODEL_GSD, "georeferenced": image.transform is not None, "crs": image.crs,
+        "coordinate_frame": geodata["coordinate_frame"],
         "seeding": config.seeding, "candidates_voted": run.voted, "seeds": len(run.seeds),
         "lane_masks": bool(run.support is not None and run.support.has_lanes),  # the lane probability gated the run
         "poses_driven": len(run.driven), "poses_left": len(run.queue) + len(run.candidates),
@@ -87,7 +89,7 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
         "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),
         "drive_seconds": round(run.elapsed, 3), "seconds_this_call": round(time.perf_counter() - t0, 3),
         "resumed": run.resumed, "config": {k: v for k, v in vars(config).items()}, **(identity or {}),
-        "outputs": {k: v for k, v in OUTPUT_FILES.items() if k != "state"},
+        "outputs": {**{k: v for k, v in OUTPUT_FILES.items() if k != "state"}, **geodata["files"]},
     }
     atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
     return summary

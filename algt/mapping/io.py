@@ -1,8 +1,8 @@
-"""Inputs and outputs of ``algt map``: the aerial image, the Full-LGP pickle, GeoJSON, overlay."""
+"""Inputs and outputs of ``algt map``: the aerial image, the Full-LGP pickle, the overlay (the
+geodata: :mod:`algt.mapping.geodata`)."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -15,7 +15,7 @@ import numpy as np
 from algt.fileio import atomic_write, png_bytes
 from algt.graph.io import save_benchmark_pickle
 
-__all__ = ["AerialImage", "load_aerial_image", "write_geojson", "write_overlay", "write_full_lgp", "MODEL_GSD"]
+__all__ = ["AerialImage", "load_aerial_image", "write_overlay", "write_full_lgp", "MODEL_GSD"]
 
 MODEL_GSD = 0.15  # metres per pixel of the model (and of the benchmark's graphs)
 _GEOTIFF = (".tif", ".tiff")
@@ -118,32 +118,6 @@ def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> Aeri
         interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
         rgb = cv2.resize(rgb, size, interpolation=interpolation)
     return AerialImage(np.ascontiguousarray(rgb), scale, (w, h), transform, crs)
-
-
-def _source_xy(image: AerialImage, xy: np.ndarray) -> np.ndarray:
-    """Model px ``(N, 2)`` -> source px (the inverse of OpenCV's resize, per axis, with the
-    sizes it resized to) -> CRS coordinates of those points when georeferenced."""
-    (w, h), (mw, mh) = image.source_size, image.rgb.shape[1::-1]
-    src = (xy + 0.5) * np.array([w / mw, h / mh]) - 0.5
-    if image.transform is None:
-        return src
-    a, b, c, d, e, f = image.transform
-    corner = src + 0.5  # the affine maps pixel corners: a pixel's centre is at +0.5
-    return np.column_stack([a * corner[:, 0] + b * corner[:, 1] + c, d * corner[:, 0] + e * corner[:, 1] + f])
-
-
-def write_geojson(path: str | os.PathLike, graph: nx.DiGraph, image: AerialImage) -> None:
-    """One LineString per directed edge (from its start to its end node), in the image's CRS
-    when georeferenced, else in source image pixels (x right, y down)."""
-    nodes = list(graph.nodes)
-    xy = np.array([graph.nodes[n]["pos"][:2] for n in nodes], dtype=np.float64).reshape(-1, 2)
-    coords = {n: p for n, p in zip(nodes, _source_xy(image, xy).tolist())}
-    features = [{"type": "Feature", "geometry": {"type": "LineString", "coordinates": [coords[u], coords[v]]},
-                 "properties": {"from": int(u), "to": int(v)}} for u, v in graph.edges]
-    collection = {"type": "FeatureCollection", "features": features,
-                  "properties": {"coordinates": "crs" if image.transform else "image pixels (x right, y down)",
-                                 "crs": image.crs, "directed": True}}
-    atomic_write(path, json.dumps(collection))
 
 
 def write_overlay(path: str | os.PathLike, rgb: np.ndarray, graph: nx.DiGraph,

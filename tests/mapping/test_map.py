@@ -70,10 +70,8 @@ def test_oracle_maps_a_tile_and_writes_every_output(tile, tmp_path):
     assert pred.number_of_nodes() == summary["nodes"] > 100
     metrics = evaluate_full_arrays(graph_arrays(gt_city), graph_arrays(pred), entry["tile_id"])
     assert metrics["geo_precision"] > 0.97 and metrics["geo_recall"] > 0.4  # the oracle: GT lanes only
-    geojson = json.loads((tmp_path / "map" / "graph.geojson").read_text())
-    assert len(geojson["features"]) == pred.number_of_edges()
-    line = geojson["features"][0]["geometry"]
-    assert line["type"] == "LineString" and all(0 <= c < 512 for xy in line["coordinates"] for c in xy)
+    assert summary["outputs"]["geopackage"] == "graph.gpkg" and (tmp_path / "map" / "graph.gpkg").is_file()
+    assert not (tmp_path / "map" / "graph.geojson").exists()  # a plain PNG is no place on Earth (test_geodata.py)
     overlay = cv2.imread(str(tmp_path / "map" / "overlay.png"))
     assert overlay.shape == (512, 512, 3)
     assert json.loads((tmp_path / "map" / "summary.json").read_text())["nodes"] == summary["nodes"]
@@ -217,22 +215,19 @@ def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
     assert "--merge-radius must be > 0" in capsys.readouterr().err
 
 
-def test_geojson_in_the_crs_of_a_georeferenced_image(tmp_path):
+def test_crs_coordinates_of_a_georeferenced_image():
     """The CRS path: model px -> source px (the inverse of the resize, pixel centres) -> affine
     transform of pixel corners."""
-    from algt.mapping.io import AerialImage, write_geojson
+    from algt.mapping.geodata import crs_coordinates
+    from algt.mapping.io import AerialImage
 
     image = AerialImage(np.zeros((10, 10, 3), np.uint8), scale=2.0, source_size=(5, 5),
                         transform=(0.3, 0.0, 500000.0, 0.0, -0.3, 4000000.0), crs="EPSG:32617")
-    graph = _path([(2.0, 4.0), (6.0, 4.0)])  # model px at 0.15 m/px = source px x 2
-    write_geojson(tmp_path / "g.geojson", graph, image)
-    data = json.loads((tmp_path / "g.geojson").read_text())
-    assert data["properties"]["crs"] == "EPSG:32617"
-    (x0, y0), (x1, y1) = data["features"][0]["geometry"]["coordinates"]
+    # model px at 0.15 m/px = source px x 2
+    (x0, y0), (x1, y1) = crs_coordinates(image, np.array([(2.0, 4.0), (6.0, 4.0)]))
     # model px 2 -> source px centre 0.75 -> corner coordinate 1.25 -> 500000 + 0.3 * 1.25
     assert (x0, y0) == pytest.approx((500000.375, 4000000.0 - 0.3 * 2.25), rel=0, abs=1e-6)
     assert (x1, y1) == pytest.approx((500000.0 + 0.3 * 3.25, 4000000.0 - 0.3 * 2.25), rel=0, abs=1e-6)
-    assert data["features"][0]["properties"] == {"from": 0, "to": 1}
 
 
 def _write_geotiff(path, width, height, transform, crs, bands=3, dtype="uint8"):
@@ -245,13 +240,13 @@ def _write_geotiff(path, width, height, transform, crs, bands=3, dtype="uint8"):
     return data
 
 
-def test_geotiff_georeference_resolution_and_geojson(tmp_path):
-    """A 0.3 m/px GeoTIFF (UTM) is resampled to 0.15 m/px (twice the size) and the GeoJSON is
-    in its CRS: the model pixel whose corner lands on source pixel corner (10, 5) maps to the
+def test_geotiff_georeference_resolution_and_crs_coordinates(tmp_path):
+    """A 0.3 m/px GeoTIFF (UTM) is resampled to 0.15 m/px (twice the size) and graph coordinates
+    map to its CRS: the model pixel whose corner lands on source pixel corner (10, 5) maps to the
     transform of that corner."""
     from rasterio.transform import from_origin
 
-    from algt.mapping.io import write_geojson
+    from algt.mapping.geodata import crs_coordinates
 
     path = tmp_path / "area.tif"
     data = _write_geotiff(path, 40, 30, from_origin(500000.0, 4000000.0, 0.3, 0.3), "EPSG:32617")
@@ -260,10 +255,7 @@ def test_geotiff_georeference_resolution_and_geojson(tmp_path):
     assert image.crs == "EPSG:32617" and image.transform == pytest.approx((0.3, 0, 500000.0, 0, -0.3, 4000000.0))
     # the resampled pixels come from the file's bands (not a blank or a different band order)
     assert np.array_equal(load_aerial_image(path, gsd=0.15).rgb, np.moveaxis(data, 0, -1))
-    write_geojson(tmp_path / "g.geojson", _path([(19.5, 9.5), (39.5, 9.5)]), image)
-    out = json.loads((tmp_path / "g.geojson").read_text())
-    assert out["properties"]["crs"] == "EPSG:32617"
-    coords = np.array(out["features"][0]["geometry"]["coordinates"])
+    coords = crs_coordinates(image, np.array([(19.5, 9.5), (39.5, 9.5)]))
     assert np.allclose(coords, [[500003.0, 3999998.5], [500006.0, 3999998.5]], rtol=0, atol=1e-6)
 
 
