@@ -51,6 +51,7 @@ def _defaults() -> dict:
                 "blur_prob": 0.2,
                 "blur_sigma": 1.0,    # pixels, max
                 "noise_std": 0.02,    # additive Gaussian noise on [0, 1] images
+                "context_dropout": 0.0,  # black out the view outside the ROI, as the real ROI-only input (algt.data.augment)
             },
         },
         "train": {
@@ -133,6 +134,7 @@ _RANGES = {
     "data.augment.brightness": _NON_NEGATIVE, "data.augment.contrast": _NON_NEGATIVE,
     "data.augment.saturation": _NON_NEGATIVE, "data.augment.hue": _UNIT, "data.augment.blur_prob": _UNIT,
     "data.augment.blur_sigma": _NON_NEGATIVE, "data.augment.noise_std": _NON_NEGATIVE,
+    "data.augment.context_dropout": _UNIT,
     "train.lr": _POSITIVE, "train.backbone_lr": _NON_NEGATIVE, "train.weight_decay": _NON_NEGATIVE,
     "train.warmup_steps": _NON_NEGATIVE, "train.min_lr_ratio": _UNIT, "train.grad_clip": _NON_NEGATIVE,
     "train.log_every": _NON_NEGATIVE, "train.val_every": _NON_NEGATIVE, "train.ckpt_every": _NON_NEGATIVE,

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, Sampler
 
+from algt.data.augment import augment_context
 from algt.data.sample import Sample, list_samples, read_sample
 from algt.data.view import View, model_view
 from algt.graph.curves import to_normalised
@@ -153,6 +154,7 @@ class SampleDirDataset(Dataset):
         image, target = item
         if self.augment is not None and self.augment.get("enabled", True) and seed is not None:
             image = augment_image(image.clone(), self.augment, np.random.default_rng(seed))
+            image = augment_context(image, self.view, self.augment, seed)
         return image, dict(target)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from algt.data.extract import SampleRejected, SplitQuota, array_reader, extract_sample, noisy_pose
 from algt.data.sample import Sample, sample_exists, write_annotations, write_sample
-from algt.data.synthetic.render import centerline_raster, render_world
+from algt.data.synthetic.render import DEFAULT_LEVERS, centerline_raster, check_levers, render_world
 from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
 from algt.fileio import make_directory
 from algt.data.synthetic.world import build_world
@@ -44,9 +44,12 @@ def sample_id(seed: int, split: str, world_index: int, k: int) -> str:
     return f"{world_style(seed, world_index)}_{seed}_{SPLITS[split]}{world_index:05d}_{k:03d}"
 
 
-def world_samples(seed: int, split: str, world_index: int) -> Iterator[tuple[str, Sample]]:
-    """The ``SAMPLES_PER_WORLD[split]`` samples of one world as (style name, Sample)."""
+def world_samples(seed: int, split: str, world_index: int, levers=None) -> Iterator[tuple[str, Sample]]:
+    """The ``SAMPLES_PER_WORLD[split]`` samples of one world as (style name, Sample); ``levers``:
+    the renderer's realism levers (:data:`algt.data.synthetic.render.LEVERS`; None: the default
+    ones). The levers draw from their own generator: they change pixels only, never the samples' poses."""
     _check_split(split)
+    levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
     style_name = world_style(seed, world_index)
     style = STYLE_PRESETS[style_name]
     wanted = SAMPLES_PER_WORLD[split]
@@ -54,7 +57,8 @@ def world_samples(seed: int, split: str, world_index: int) -> Iterator[tuple[str
     for attempt in range(MAX_WORLD_ATTEMPTS):  # a world too sparse for `wanted` samples: another one
         rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], world_index, attempt]))
         world = build_world(rng)
-        rgb, drivable = render_world(world, style, rng)
+        lever_rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], world_index, attempt, 1]))
+        rgb, drivable = render_world(world, style, rng, levers, lever_rng)
         readers = dict(rgb_reader=array_reader(rgb), drivable_reader=array_reader(drivable),
                        centerline_reader=array_reader(centerline_raster(world)))
         quota = SplitQuota()
@@ -72,10 +76,10 @@ def world_samples(seed: int, split: str, world_index: int) -> Iterator[tuple[str
     raise RuntimeError(f"world {world_index} (seed {seed}, {split}) gave only {made} of {wanted} samples")
 
 
-def generate_samples(num_samples: int, seed: int, split: str = "train") -> Iterator[tuple[str, Sample]]:
+def generate_samples(num_samples: int, seed: int, split: str = "train", levers=None) -> Iterator[tuple[str, Sample]]:
     """The first ``num_samples`` samples of a split as (city = style name, Sample); deterministic."""
     _check_split(split)
-    stream = (item for w in itertools.count() for item in world_samples(seed, split, w))
+    stream = (item for w in itertools.count() for item in world_samples(seed, split, w, levers))
     return itertools.islice(stream, num_samples)
 
 
@@ -84,12 +88,12 @@ def _world_jobs(num_samples: int, split: str) -> list[tuple[int, int]]:
     return [(w, min(per, num_samples - w * per)) for w in range(-(-num_samples // per))]
 
 
-def _write_world(job: tuple[Path, int, str, int, int]) -> tuple[int, int]:
+def _write_world(job: tuple) -> tuple[int, int]:
     """Write the first ``count`` samples of one world (skipping a world already complete)."""
-    out_dir, seed, split, world_index, count = job
+    out_dir, seed, split, world_index, count, levers = job
     if all(sample_exists(out_dir, sample_id(seed, split, world_index, k)) for k in range(count)):
         return world_index, count
-    for _, sample in itertools.islice(world_samples(seed, split, world_index), count):
+    for _, sample in itertools.islice(world_samples(seed, split, world_index, levers), count):
         if not sample_exists(out_dir, sample.sample_id):
             write_sample(out_dir, sample)
     return world_index, count
@@ -113,14 +117,16 @@ def _single_threaded_cv2():
 
 
 def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: str = "train",
-                workers: int = 1, progress: bool = True) -> Path:
-    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``)."""
+                workers: int = 1, progress: bool = True, levers=None) -> Path:
+    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``:
+    see :func:`world_samples`."""
     _check_split(split)
+    levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     out_dir = Path(out_dir)
     make_directory(out_dir)
-    jobs = [(out_dir, seed, split, w, n) for w, n in _world_jobs(num_samples, split)]
+    jobs = [(out_dir, seed, split, w, n, levers) for w, n in _world_jobs(num_samples, split)]
     from rich.progress import Progress
 
     with Progress(disable=not progress) as bar:
@@ -138,7 +144,7 @@ def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: 
         from algt.graph.io import load_graph_pickle
 
         graphs: dict[str, dict] = {}
-        for _, _, _, w, n in jobs:
+        for _, _, _, w, n, _ in jobs:
             for k in range(n):
                 sid = sample_id(seed, split, w, k)
                 graphs.setdefault(world_style(seed, w), {})[sid] = load_graph_pickle(out_dir / f"{sid}-graph.gpickle")

@@ -6,6 +6,20 @@ centre lines, pocket lines, stop lines, crosswalks, arrows, parking stalls), car
 car shadows, roofs, tree and utility-pole shadows (bluish), tree canopies; then tint, haze, blur
 and sensor noise. Lane markings are drawn from the same road geometry as the
 lane graph, so the graph lies exactly between them.
+
+Realism levers (:data:`LEVERS`, each on or off per call; drawn from their own generator
+``lever_rng``, so a world with a lever off is byte-identical to one rendered without it, and the
+samples cut from it keep their poses when one is switched on):
+
+* ``canopy``: mature street trees whose crowns (radius 18-45 px, 2.7-6.8 m) close over the lanes,
+  a per-world leafiness (0.6-2.2x the style's street trees), crowns of clumped leaves with dark
+  gaps and a per-crown colour (dark / olive / yellow-green), as the real Austin and Palo Alto crops;
+* ``camera``: the aerial camera of the real crops: per-world colour cast (gain per channel),
+  desaturation, contrast and gamma, bluish haze, blur sigma 0.6-1.6 px and JPEG compression
+  (quality 35-85).
+
+:func:`render_world` fills ``record`` (if given) with what each lever drew, for
+:mod:`algt.data.synthetic.stats`.
 """
 
 from __future__ import annotations
@@ -22,6 +36,9 @@ from algt.graph.curves import arc_length
 
 SHIFT = 4  # sub-pixel bits for cv2 drawing
 GROUND, SIDEWALK, VERGE, ROAD, PARKING, ISLAND = range(6)
+LEVERS = ("canopy", "camera")  # the realism levers (module docstring)
+DEFAULT_LEVERS: tuple[str, ...] = ()  # the levers the generator uses unless told otherwise
+CANOPY_COLOURS = np.array([(30, 46, 34), (74, 78, 44), (62, 84, 40)], np.float32)  # dark, olive, yellow-green
 CAR_COLOURS = np.array([(235, 235, 235), (25, 25, 28), (120, 122, 126), (175, 178, 182), (150, 30, 30),
                         (35, 55, 110), (200, 200, 205), (70, 70, 75)], dtype=np.float32)
 
@@ -96,8 +113,28 @@ def centerline_raster(world: World) -> np.ndarray:
     return canvas
 
 
-def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """RGB image (H, W, 3) uint8 and drivable mask (H, W) uint8 (128 lane road, 255 parking)."""
+def check_levers(levers) -> tuple[str, ...]:
+    """``levers`` as a tuple of known lever names; ValueError naming an unknown one."""
+    levers = tuple(levers)
+    unknown = [name for name in levers if name not in LEVERS]
+    if unknown:
+        raise ValueError(f"unknown realism lever(s) {unknown}: expected some of {list(LEVERS)}")
+    return levers
+
+
+def render_world(world: World, style: Style, rng: np.random.Generator, levers=(),
+                 lever_rng: np.random.Generator | None = None,
+                 record: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """RGB image (H, W, 3) uint8 and drivable mask (H, W) uint8 (128 lane road, 255 parking).
+
+    ``levers``: names from :data:`LEVERS` to switch on, drawn from ``lever_rng`` (required then);
+    ``record``: filled with each lever's draws (``canopy_*``, ``camera_*``) and the share of the
+    drivable area under a canopy (``canopy_over_road``).
+    """
+    levers = check_levers(levers)
+    if levers and lever_rng is None:
+        raise ValueError("render_world: levers need their own lever_rng")
+    record = {} if record is None else record
     size = world.size
     shape = (size, size)
     label = np.full(shape, GROUND, np.uint8)
@@ -199,6 +236,8 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
     canopy = np.zeros(shape, np.uint8)
     tree_shadow = np.zeros(shape, np.uint8)
     _place_trees(world, style, rng, label, canopy, tree_shadow, sun_dir, verge_w, side_w)
+    if "canopy" in levers:
+        _place_mature_trees(world, style, lever_rng, label, canopy, tree_shadow, sun_dir, verge_w, side_w, record)
     _apply_shadow(img, tree_shadow, style.shadow)
     m = canopy > 0
     if m.any():
@@ -206,16 +245,59 @@ def render_world(world: World, style: Style, rng: np.random.Generator) -> tuple[
         leaves = smooth_noise(rng, shape, 3)[m]  # leaf clumps
         tone = (canopy[m].astype(np.float32) / 255.0) * (0.5 + 0.5 * body) * (1 + 0.3 * leaves + 0.15 * fine[m]
                                                                               + 0.15 * mid[m])
-        img[m] = np.array(style.tree, np.float32) * (0.6 + 0.8 * tone[:, None])
+        tree = np.array(style.tree, np.float32)
+        if "canopy" in levers:
+            tree, tone = _canopy_colour(lever_rng, shape, m, tone, tree)
+        img[m] = tree * (0.6 + 0.8 * tone[:, None])
+    lanes = drivable > 0
+    record["canopy_over_road"] = float((canopy[lanes] > 0).mean()) if lanes.any() else 0.0
 
     # ---- camera: tint, haze, blur, noise
     gain = np.array(style.tint, np.float32) * rng.uniform(0.9, 1.1)
     img *= gain
     haze = style.haze * rng.uniform(0.5, 1.5)
     img = img * (1 - haze) + np.float32(150.0) * haze
-    img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 0.9))
+    blur = rng.uniform(0.5, 0.9)
+    if "camera" in levers:
+        img, blur = _aerial_camera(img, lever_rng, record)
+    img = cv2.GaussianBlur(img, (0, 0), blur)
     img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(style.noise)
-    return np.clip(img, 0, 255).astype(np.uint8), drivable
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    if "camera" in levers:
+        quality = int(lever_rng.integers(35, 86))
+        record["camera_jpeg_quality"] = quality
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    return out, drivable
+
+
+def _aerial_camera(img: np.ndarray, rng: np.random.Generator, record: dict) -> tuple[np.ndarray, float]:
+    """The ``camera`` lever's colour: cast, desaturation, contrast, gamma and bluish haze; returns
+    the image and the blur sigma (px) to apply."""
+    cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
+    saturation, contrast = rng.uniform(0.55, 1.0), rng.uniform(0.75, 1.05)
+    gamma, haze = rng.uniform(0.85, 1.2), rng.uniform(0.0, 0.15)
+    blur = rng.uniform(0.6, 1.6)
+    img = img * cast
+    grey = img.mean(-1, keepdims=True)
+    img = grey + (img - grey) * np.float32(saturation)
+    img = (img - img.mean()) * np.float32(contrast) + img.mean()
+    img = 255.0 * (np.clip(img, 0, 255) / 255.0) ** np.float32(gamma)
+    img = img * np.float32(1 - haze) + np.array([150, 158, 170], np.float32) * np.float32(haze)
+    record.update(camera_cast=cast.tolist(), camera_saturation=saturation, camera_contrast=contrast,
+                  camera_gamma=gamma, camera_haze=haze, camera_blur_px=blur)
+    return img.astype(np.float32), blur
+
+
+def _canopy_colour(rng: np.random.Generator, shape, m: np.ndarray, tone: np.ndarray, tree: np.ndarray):
+    """The ``canopy`` lever's crowns: per-region colour among :data:`CANOPY_COLOURS` blended with
+    the style's, and dark gaps between leaf clumps. Returns the (N, 3) colours and (N,) tones of
+    the canopy pixels ``m``."""
+    mix = 0.5 + 0.5 * smooth_noise(rng, shape, 48)[m]  # which crown colour, varying over ~7 m
+    pick = CANOPY_COLOURS[rng.integers(len(CANOPY_COLOURS), size=2)]
+    colour = 0.5 * tree + 0.5 * (pick[0] * mix[:, None] + pick[1] * (1 - mix[:, None]))
+    gaps = smooth_noise(rng, shape, 5)[m] < -0.45  # the dark holes of a crown seen from above
+    return colour, tone * np.where(gaps, np.float32(0.45), np.float32(1.0))
 
 
 def _apply_shadow(img: np.ndarray, mask: np.ndarray, strength: float) -> None:
@@ -423,6 +505,36 @@ def _place_buildings(world: World, style: Style, rng, label, shadow, sun_dir, ve
         _line(drive, d, 1, 14)
     label[(drive > 0) & (label != ROAD) & (label != PARKING)] = SIDEWALK  # never over lanes
     return roofs
+
+
+def _place_mature_trees(world: World, style: Style, rng, label, canopy, tree_shadow, sun_dir, verge_w, side_w,
+                        record: dict) -> None:
+    """The ``canopy`` lever's trees: large crowns along the kerbs that close over the lanes."""
+    leafiness = float(rng.uniform(0.6, 2.2))
+    radii = []
+    for r in world.roads:
+        pts = _densify(r.centre, 60.0)
+        for sign in (1, -1):
+            off = r.half_width + verge_w[id(r)] * 0.5 + (side_w[id(r)] if verge_w[id(r)] == 0 else 0)
+            for p, n in zip(pts, _normals(pts)):
+                if rng.random() < min(0.9, style.street_trees * leafiness):
+                    radius = float(rng.uniform(18, 45))
+                    _draw_tree(canopy, tree_shadow, rng, p + sign * n * (off + rng.normal(0, 4)), radius, sun_dir,
+                               blobs=int(rng.integers(7, 13)))
+                    radii.append(radius)
+    record.update(canopy_leafiness=leafiness, canopy_trees=len(radii),
+                  canopy_mean_radius_px=float(np.mean(radii)) if radii else 0.0)
+
+
+def _draw_tree(canopy, tree_shadow, rng, c, radius: float, sun_dir, blobs: int = 6) -> None:
+    """One crown of ``blobs`` overlapping discs around ``c`` (px) and its shadow cast away from the sun."""
+    tone = int(rng.uniform(130, 255))
+    parts = [(c + rng.normal(0, radius * 0.35, 2), radius * rng.uniform(0.5, 0.9)) for _ in range(blobs)]
+    for b, rad in parts:
+        s = b + sun_dir * radius * 1.1
+        cv2.circle(tree_shadow, tuple(int(v) for v in np.round(s * 16)), int(rad * 16), 255, -1, cv2.LINE_8, SHIFT)
+    for b, rad in parts:
+        cv2.circle(canopy, tuple(int(v) for v in np.round(b * 16)), int(rad * 16), tone, -1, cv2.LINE_8, SHIFT)
 
 
 def _place_trees(world: World, style: Style, rng, label, canopy, tree_shadow, sun_dir, verge_w, side_w) -> None:

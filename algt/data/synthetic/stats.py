@@ -89,3 +89,50 @@ def format_report(real: dict[str, np.ndarray], synth: dict[str, np.ndarray]) -> 
                                                      for k in rs) + "  (real/synthetic)")
     lines.append(f"graphs: real {len(real['nodes'])}, synthetic {len(synth['nodes'])}")
     return "\n".join(lines)
+
+
+#: The renderer's realism elements as ``algt synth --stats`` reports them: (record key, unit).
+ELEMENTS = (("canopy_over_road", "share of the drivable area under a tree crown"),
+            ("canopy_trees", "mature street trees per world (canopy lever)"),
+            ("canopy_mean_radius_px", "their mean crown radius, px"),
+            ("canopy_leafiness", "street-tree density factor (canopy lever)"),
+            ("camera_blur_px", "blur sigma, px (camera lever)"),
+            ("camera_jpeg_quality", "JPEG quality (camera lever)"),
+            ("camera_saturation", "saturation factor (camera lever)"),
+            ("camera_contrast", "contrast factor (camera lever)"),
+            ("camera_gamma", "gamma (camera lever)"),
+            ("camera_haze", "bluish haze blend (camera lever)"))
+
+
+def element_statistics(seed: int, worlds: int = 2, split: str = "eval", levers=None, size: int | None = None) -> dict:
+    """What the renderer's realism levers drew in the first ``worlds`` worlds of a split:
+    ``{key: (worlds,) array}`` for every :data:`ELEMENTS` key a lever recorded (``levers``: None =
+    the generator's default; ``size``: a smaller world, px, for quick checks)."""
+    from algt.data.synthetic.generator import SPLITS, world_style
+    from algt.data.synthetic.render import DEFAULT_LEVERS, check_levers, render_world
+    from algt.data.synthetic.styles import STYLE_PRESETS
+    from algt.data.synthetic.world import WORLD_SIZE_PX, build_world
+
+    levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
+    out: dict[str, list] = {}
+    for w in range(worlds):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], w, 0]))
+        lever_rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], w, 0, 1]))
+        record: dict = {}
+        world = build_world(rng, size or WORLD_SIZE_PX)
+        render_world(world, STYLE_PRESETS[world_style(seed, w)], rng, levers, lever_rng, record)
+        for key, _ in ELEMENTS:
+            if key in record:
+                out.setdefault(key, []).append(float(record[key]))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def format_elements(stats: dict, levers) -> str:
+    """A plain-text table of :func:`element_statistics`: mean and range per element."""
+    lines = [f"renderer elements (levers: {', '.join(levers) or 'none'}), over {len(next(iter(stats.values())))} worlds"
+             if stats else "renderer elements: none recorded"]
+    for key, what in ELEMENTS:
+        if key in stats:
+            v = stats[key]
+            lines.append(f"  {key:<22} {v.mean():8.3f}  ({v.min():.3f}-{v.max():.3f})  {what}")
+    return "\n".join(lines)
