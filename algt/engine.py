@@ -1,6 +1,9 @@
 """Training and prediction loops, pure: they take built objects and iterators and return values.
 
-* :func:`train_steps` runs a number of optimisation steps on an iterator of batches;
+* :func:`train_steps` runs a number of optimisation steps on an iterator of batches (the one
+  training step: the run, the benches and the GPU check all call it), each phase labelled for
+  ``torch.profiler`` (:data:`STEP_PHASES`, ``bench/profile_train.py``);
+* :func:`enter_stage`: the one stage rule (the regressor frozen or not, the stage's loss weights);
 * :func:`predict_batch` predicts the graphs of a batch of images;
 * :func:`predict_loader` predicts the graphs of every item of a loader (the one prediction loop);
 * :func:`evaluate` predicts graphs for a loader and scores them with the official metrics
@@ -22,8 +25,8 @@ import torch
 from algt import distributed as dist_utils
 from algt.data.dataset import city_of
 
-__all__ = ["NonFiniteLossError", "autocast", "build_optimizer", "build_scheduler", "stage_at",
-           "train_steps", "predict_batch", "predict_loader", "evaluate", "pool_metrics"]
+__all__ = ["NonFiniteLossError", "STEP_PHASES", "autocast", "build_optimizer", "build_scheduler", "stage_at",
+           "enter_stage", "train_steps", "predict_batch", "predict_loader", "evaluate", "pool_metrics"]
 
 
 class NonFiniteLossError(RuntimeError):
@@ -74,6 +77,18 @@ def stage_at(stages: list[Mapping], step: int) -> tuple[int, int]:
     return len(stages), step - start
 
 
+def enter_stage(model: torch.nn.Module, cfg: Mapping, stage: Mapping):
+    """Set ``model`` up for ``stage`` (a ``stages:`` entry of run config ``cfg``) and return its
+    criterion: the regressor (if the model has one) frozen when ``stage.freeze_regressor``, the loss
+    weights those of ``cfg["loss"]`` updated by ``stage["losses"]``."""
+    from algt import models
+
+    core = getattr(model, "module", model)  # under DDP
+    if getattr(core, "has_regressor", False):
+        core.set_regressor_trainable(not stage["freeze_regressor"])
+    return models.build_criterion({**cfg["loss"], **stage["losses"]})
+
+
 def build_scheduler(optimizer, stages: list[Mapping], warmup_steps: int, min_lr_ratio: float):
     """Per stage: linear warm-up over ``warmup_steps`` then cosine decay to ``min_lr_ratio``,
     times the stage's ``lr_scale``."""
@@ -116,6 +131,14 @@ def _head_grad_norms(model: torch.nn.Module) -> dict[str, float]:
     return norms
 
 
+# the record_function labels of one training step, in order (bench/profile_train.py tabulates them)
+STEP_PHASES = ("data", "forward", "criterion", "backward", "clip", "optimizer")
+
+
+def _phase(name: str):
+    return torch.profiler.record_function(f"step.{name}")
+
+
 def train_steps(model: torch.nn.Module, criterion: Callable, batches: Iterator, optimizer, scheduler,
                 device: torch.device, *, first_step: int, num_steps: int, amp: str = "none",
                 grad_clip: float = 0.0, scaler: torch.amp.GradScaler | None = None,
@@ -131,34 +154,39 @@ def train_steps(model: torch.nn.Module, criterion: Callable, batches: Iterator, 
     sums: dict[str, float] = {}
     for i in range(num_steps):
         step = first_step + i
-        images, targets = next(batches)
-        images, targets = _to_device(images, targets, device)
-        with autocast(device, amp):
+        with _phase("data"):
+            images, targets = next(batches)
+            images, targets = _to_device(images, targets, device)
+        with _phase("forward"), autocast(device, amp):
             outputs = model(images)
-        losses = criterion(_float_outputs(outputs), targets)
-        loss = losses["loss"]
-        logs = dist_utils.all_reduce_mean(
-            {k: float(v.detach()) for k, v in losses.items() if torch.is_tensor(v) and v.numel() == 1}, device)
+        with _phase("criterion"):
+            losses = criterion(_float_outputs(outputs), targets)
+            loss = losses["loss"]
+            logs = dist_utils.all_reduce_mean(
+                {k: float(v.detach()) for k, v in losses.items() if torch.is_tensor(v) and v.numel() == 1}, device)
         if not math.isfinite(logs["loss"]):
             terms = ", ".join(f"{k}={v:.4g}" for k, v in logs.items())
             raise NonFiniteLossError(f"non-finite loss at step {step + 1} ({terms})")
-        optimizer.zero_grad(set_to_none=True)
-        if scaler is not None:
-            scaler.scale(loss).backward()
-            scaler.unscale_(optimizer)
-        else:
-            loss.backward()
-        params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
-        logs.update(_head_grad_norms(model))
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, grad_clip if grad_clip > 0 else float("inf"))
-        if scaler is not None:
-            scaler.step(optimizer)
-            scaler.update()
-        else:
-            optimizer.step()
-        logs["lr"] = optimizer.param_groups[0]["lr"]
-        logs["grad_norm"] = float(grad_norm)
-        scheduler.step()
+        with _phase("backward"):
+            optimizer.zero_grad(set_to_none=True)
+            if scaler is not None:
+                scaler.scale(loss).backward()
+                scaler.unscale_(optimizer)
+            else:
+                loss.backward()
+        with _phase("clip"):
+            params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
+            logs.update(_head_grad_norms(model))
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, grad_clip if grad_clip > 0 else float("inf"))
+        with _phase("optimizer"):
+            if scaler is not None:
+                scaler.step(optimizer)
+                scaler.update()
+            else:
+                optimizer.step()
+            logs["lr"] = optimizer.param_groups[0]["lr"]
+            logs["grad_norm"] = float(grad_norm)
+            scheduler.step()
         for k, v in logs.items():
             sums[k] = sums.get(k, 0.0) + v
         if on_step is not None:

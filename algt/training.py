@@ -28,18 +28,14 @@ from algt import models
 from algt.checkpoint import load_checkpoint, load_weights, rng_state, save_checkpoint, set_rng_state
 from algt.config import check_resume, save_config, total_steps
 from algt.data.loaders import build_val_loader, train_batches
-from algt.engine import NonFiniteLossError, build_optimizer, build_scheduler, evaluate, stage_at, train_steps
+from algt.engine import (NonFiniteLossError, build_optimizer, build_scheduler, enter_stage, evaluate, stage_at,
+                         train_steps)
 from algt.fileio import atomic_write, make_directory, remove_stale_temporaries
 
-__all__ = ["LAST", "BEST", "RunLog", "fit"]
+__all__ = ["LAST", "BEST", "RunLog", "build_training", "fit"]
 
 LAST = "checkpoint-last.pt"
 BEST = "checkpoint-best.pt"
-
-
-def _set_stage_trainable(model: torch.nn.Module, stage: Mapping) -> None:
-    if getattr(model, "has_regressor", False):
-        model.set_regressor_trainable(not stage["freeze_regressor"])
 
 
 class RunLog:
@@ -161,6 +157,20 @@ def _is_better(value: float, best: float | None, mode: str) -> bool:
     return best is None or (value > best if mode == "max" else value < best)
 
 
+def build_training(cfg: Mapping, device: torch.device) -> tuple[torch.nn.Module, torch.optim.Optimizer, object]:
+    """The model (initialised from ``torch.manual_seed(cfg.seed)``, on ``device``, channels-last if
+    ``train.channels_last``), its AdamW optimizer and learning-rate schedule, as :func:`fit` trains
+    them (the benches build theirs here too)."""
+    tcfg = cfg["train"]
+    torch.manual_seed(int(cfg["seed"]))  # the same initial weights on every rank
+    model = models.build_model(dict(cfg["model"])).to(device)
+    if tcfg["channels_last"]:
+        model = model.to(memory_format=torch.channels_last)
+    optimizer = build_optimizer(model, tcfg)
+    scheduler = build_scheduler(optimizer, list(cfg["stages"]), int(tcfg["warmup_steps"]), float(tcfg["min_lr_ratio"]))
+    return model, optimizer, scheduler
+
+
 def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | None = None,
         stop_after: int | None = None, progress: bool = True, allow_config_change: bool = False) -> torch.nn.Module:
     """Train as ``cfg`` says, writing checkpoints and logs to ``out_dir``; return the model.
@@ -196,14 +206,9 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
     seed = int(cfg["seed"])
     random.seed(seed)
     np.random.seed(seed)
-    torch.manual_seed(seed)  # the same initial weights on every rank
-    model = models.build_model(dict(cfg["model"])).to(device)
-    if tcfg["channels_last"]:
-        model = model.to(memory_format=torch.channels_last)
+    model, optimizer, scheduler = build_training(cfg, device)
     postprocess = models.build_postprocess(cfg)
-    optimizer = build_optimizer(model, tcfg)
     stages = list(cfg["stages"])
-    scheduler = build_scheduler(optimizer, stages, int(tcfg["warmup_steps"]), float(tcfg["min_lr_ratio"]))
     scaler = torch.amp.GradScaler("cuda") if tcfg["amp"] == "fp16" else None
     torch.manual_seed(seed + rank)  # dropout differs per rank
     step, best = 0, {}
@@ -265,8 +270,7 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
         for si in range(stage_index, len(stages)):
             stage = stages[si]
             stage_end = sum(s["steps"] for s in stages[: si + 1])
-            _set_stage_trainable(model, stage)
-            criterion = models.build_criterion({**cfg["loss"], **stage["losses"]})
+            criterion = enter_stage(model, cfg, stage)
             train_model = model
             if world > 1:
                 ids = [device.index] if device.type == "cuda" else None

@@ -1,19 +1,31 @@
 """Training and inference speed of the demo and the paper-default configs on this machine.
 
-Prints, per config: training samples/s (forward + loss + backward + AdamW step, on images in the
-model's view as the data pipeline makes them, channels-last if the config says so), inference ms per
-crop at batch 1 and 16, peak resident memory (ru_maxrss), model FLOPs per sample (forward,
-torch.utils.flop_counter) and the utilisation those FLOPs imply of this CPU's matmul peak, measured
-in the same run (a large float32 matmul).
+Per config: the engine's training step (:func:`algt.engine.train_steps`: forward, criterion with
+the Hungarian matching, backward, clipping, fused AdamW; the model, optimizer and stage built as
+``algt train`` builds them) on a fixed batch in the model's view, for each lever of ``--levers``:
+
+* ``base``: the config as it is;
+* ``bf16``: ``train.amp=bf16`` (CPU autocast through oneDNN, float32 master weights);
+* ``compile``: ``torch.compile`` of the model (inductor; its compile time printed apart);
+* ``batchN`` (e.g. ``batch16``): a batch of N (samples/s is then the figure to compare);
+* any ``key=value`` config override (e.g. ``model.input_size=96``).
+
+The levers' timed rounds alternate (``--rounds``), so a load on a shared machine hits all of them
+alike; the figures are medians over the rounds. Then inference ms per crop at batch 1 and 16,
+peak memory, and the FLOPs of one training step (forward + backward, ``torch.utils.flop_counter``)
+per second as a share of this CPU's float32 and bfloat16 matmul peaks (a 2048^3 matmul), measured
+in the same run (before and after the training rounds, the best of both).
 
   .venv/bin/python bench/bench_train.py                      # both configs, 2 threads
-  .venv/bin/python bench/bench_train.py --configs configs/demo.yaml --threads 1 --steps 3
+  .venv/bin/python bench/bench_train.py --configs configs/demo.yaml --levers base bf16 compile batch16
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import resource
+import statistics
 import time
 from pathlib import Path
 
@@ -24,9 +36,9 @@ from torch.utils.flop_counter import FlopCounterMode
 REPO = Path(__file__).resolve().parents[1]
 
 
-def matmul_peak_flops(n: int = 2048, repeats: int = 5) -> float:
-    """Best observed float32 matmul throughput (FLOP/s)."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def matmul_peak_flops(dtype: torch.dtype = torch.float32, n: int = 2048, repeats: int = 5) -> float:
+    """Best observed ``dtype`` matmul throughput (FLOP/s) of two n x n matrices."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
     a @ b
     best = float("inf")
     for _ in range(repeats):
@@ -36,17 +48,12 @@ def matmul_peak_flops(n: int = 2048, repeats: int = 5) -> float:
     return 2 * n**3 / best
 
 
-def fake_batch(batch: int, n_cp: int, with_masks: bool, side: int = 512):
-    """Random training images (B, 3, side, side), as the data pipeline gives them in the model's view."""
-    g = torch.Generator().manual_seed(0)
+def fake_batch(batch: int, n_cp: int, side: int, seed: int = 0):
+    """Random training images (B, 3, side, side) in the model's view and targets (3 GT paths, both lane masks)."""
+    g = torch.Generator().manual_seed(seed)
     images = torch.rand(batch, 3, side, side, generator=g)
-    targets = []
-    for _ in range(batch):
-        t = {"points": torch.rand(3, n_cp, 2, generator=g)}
-        if with_masks:
-            t["sdf_context"] = torch.rand(side, side, generator=g)
-            t["sdf_ego_context"] = torch.rand(side, side, generator=g)
-        targets.append(t)
+    targets = [{"points": torch.rand(3, n_cp, 2, generator=g), "sdf_context": torch.rand(side, side, generator=g),
+                "sdf_ego_context": torch.rand(side, side, generator=g)} for _ in range(batch)]
     return images, targets
 
 
@@ -58,71 +65,114 @@ def timed(fn, repeats: int) -> float:
     return (time.perf_counter() - t) / repeats
 
 
-def bench_config(path: Path, steps: int, batch: int, peak: float) -> None:
-    from algt import models
-    from algt.config import load_config
-    from algt.engine import build_optimizer
-    from algt.data.view import view_side
+class Lever:
+    """One variant of a config's training step: its model, optimizer, criterion and batch."""
 
-    cfg = load_config(path, ["model.pretrained=false"])  # weights do not change the speed
-    model = models.build_model(dict(cfg["model"]))
-    n_cp = models.num_control_points(dict(cfg["model"]))
-    stage = cfg["stages"][-1]
-    criterion = models.build_criterion({**cfg["loss"], **stage["losses"]})
-    if model.has_regressor and stage["freeze_regressor"]:
-        model.set_regressor_trainable(False)
-    if cfg["train"]["channels_last"]:
-        model = model.to(memory_format=torch.channels_last)
-    optimizer = build_optimizer(model, cfg["train"])
-    side = view_side(512, cfg["model"]["input_crop"], cfg["model"]["input_size"])
-    images, targets = fake_batch(batch, n_cp, model.has_regressor, side)
-    params = sum(p.numel() for p in model.parameters())
+    def __init__(self, name: str, path: Path):
+        from algt.config import load_config
+        from algt.data.view import view_side
+        from algt.engine import enter_stage
+        from algt.models import num_control_points
+        from algt.training import build_training
 
-    def train_step():
-        model.train()
-        loss = criterion(model(images), targets)["loss"]
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        overrides = ["model.pretrained=false", "train.device=cpu"]  # weights do not change the speed
+        if name == "bf16":
+            overrides.append("train.amp=bf16")
+        elif name.startswith("batch"):
+            overrides.append(f"data.batch_size={int(name[5:])}")
+        elif "=" in name:
+            overrides.append(name)
+        elif name not in ("base", "compile"):
+            raise SystemExit(f"unknown lever {name!r} (base, bf16, compile, batchN or key=value)")
+        self.name, self.cfg = name, load_config(path, overrides)
+        self.stage = self.cfg["stages"][-1]
+        self.model, self.optimizer, self.scheduler = build_training(self.cfg, torch.device("cpu"))
+        self.criterion = enter_stage(self.model, self.cfg, self.stage)
+        m = self.cfg["model"]
+        self.batch = int(self.cfg["data"]["batch_size"])
+        self.side = view_side(512, m["input_crop"], m["input_size"])
+        self.batches = itertools.repeat(fake_batch(self.batch, num_control_points(m), self.side))
+        self.step_model = self.model
+        self.compile_s = None
+        if name == "compile":
+            self.step_model = torch.compile(self.model)
+            t = time.perf_counter()
+            self.steps(2)
+            self.compile_s = time.perf_counter() - t
+        self.times: list[float] = []
 
-    train_s = timed(train_step, steps)
-    model.eval()
-    with torch.no_grad():  # inference from whole 512 context crops, as algt predict gives them
-        one = torch.rand(1, 3, 512, 512)
-        sixteen = torch.rand(16, 3, 512, 512)
-        infer1 = timed(lambda: model(one), max(steps, 3))
+    def steps(self, n: int) -> float:
+        from algt.engine import train_steps
+
+        t = time.perf_counter()
+        train_steps(self.step_model, self.criterion, self.batches, self.optimizer, self.scheduler,
+                    torch.device("cpu"), first_step=0, num_steps=n, amp=self.cfg["train"]["amp"],
+                    grad_clip=float(self.cfg["train"]["grad_clip"]))
+        return (time.perf_counter() - t) / n
+
+    def train_flops(self) -> float:
+        """FLOPs of one training step (forward + backward) of this lever's batch."""
+        images, targets = next(self.batches)
+        with FlopCounterMode(display=False) as counter:
+            self.criterion(self.model(images), targets)["loss"].backward()
+        self.optimizer.zero_grad(set_to_none=True)
+        return counter.get_total_flops()
+
+
+def bench_config(path: Path, levers: list[str], steps: int, rounds: int) -> None:
+    built = [Lever(name, path) for name in levers]
+    for lever in built:
+        lever.steps(2)  # warm-up (oneDNN primitives, allocator)
+    peak32, peak16 = matmul_peak_flops(torch.float32), matmul_peak_flops(torch.bfloat16)
+    for _ in range(rounds):
+        for lever in built:
+            lever.times.append(lever.steps(steps))
+    peak32 = max(peak32, matmul_peak_flops(torch.float32))
+    peak16 = max(peak16, matmul_peak_flops(torch.bfloat16))
+    base = built[0]
+    cfg = base.cfg
+    params = sum(p.numel() for p in base.model.parameters())
+    print(f"\n== {path.relative_to(REPO) if path.is_relative_to(REPO) else path}  (backbone {cfg['model']['backbone']}, "
+          f"view {base.side} px, {params / 1e6:.1f} M parameters, stage '{base.stage['name']}', "
+          f"channels_last {cfg['train']['channels_last']})")
+    print(f"  matmul peak (2048^3, this run): float32 {peak32 / 1e9:.1f} GFLOP/s, bfloat16 {peak16 / 1e9:.1f} GFLOP/s")
+    print(f"  training, {rounds} alternating rounds of {steps} steps (median):")
+    print(f"  {'lever':<22} {'batch':>5} {'ms/step':>8} {'steps/s':>8} {'samples/s':>9} {'x base':>7} "
+          f"{'GFLOP/step':>10} {'% fp32 peak':>11} {'% bf16 peak':>11}")
+    base_rate = base.batch / statistics.median(base.times)
+    for lever in built:
+        step_s = statistics.median(lever.times)
+        flops = lever.train_flops()
+        rate = flops / step_s
+        note = f"  (compile {lever.compile_s:.0f} s)" if lever.compile_s is not None else ""
+        print(f"  {lever.name:<22} {lever.batch:5d} {step_s * 1000:8.0f} {1 / step_s:8.2f} {lever.batch / step_s:9.1f} "
+              f"{lever.batch / step_s / base_rate:7.2f} {flops / 1e9:10.1f} {100 * rate / peak32:10.1f}% "
+              f"{100 * rate / peak16:10.1f}%{note}")
+    model = base.model.eval()
+    with torch.inference_mode():  # inference from whole 512 context crops, as algt predict gives them
+        one, sixteen = torch.rand(1, 3, 512, 512), torch.rand(16, 3, 512, 512)
+        infer1 = timed(lambda: model(one), 3)
         infer16 = timed(lambda: model(sixteen), 1)
-    with FlopCounterMode(display=False) as counter:  # outside no_grad: its module tracker needs autograd
-        model(one)
-    flops = counter.get_total_flops()
-    achieved = flops / infer1
     rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\n== {path.relative_to(REPO)}  (backbone {cfg['model']['backbone']}, input {cfg['model']['input_size']}, "
-          f"{params / 1e6:.1f} M parameters, stage '{stage['name']}')")
-    print(f"  training        {batch / train_s:8.2f} samples/s   (batch {batch}, {train_s * 1000:.0f} ms/step)")
     print(f"  inference       {infer1 * 1000:8.1f} ms/crop at batch 1, {infer16 * 1000 / 16:.1f} ms/crop at batch 16")
-    print(f"  peak memory     {rss_mib:8.0f} MiB (process max RSS so far)")
-    print(f"  forward FLOPs   {flops / 1e9:8.2f} GFLOP/sample -> {achieved / 1e9:.1f} GFLOP/s at batch 1 "
-          f"= {100 * achieved / peak:.1f}% of the measured matmul peak")
+    print(f"  peak memory     {rss_mib:8.0f} MiB (process max RSS so far, all levers)")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--configs", nargs="+", default=[str(REPO / "configs/demo.yaml"),
                                                           str(REPO / "configs/paper/default.yaml")])
+    parser.add_argument("--levers", nargs="+", default=["base"], help="base first, then any of bf16, compile, "
+                        "batchN, key=value (default: base)")
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--steps", type=int, default=3, help="timed training steps per config")
-    parser.add_argument("--batch", type=int, default=None, help="training batch (default: the config's)")
+    parser.add_argument("--steps", type=int, default=5, help="timed training steps per lever and round")
+    parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    peak = matmul_peak_flops()
-    print(f"torch {torch.__version__}, {args.threads} threads; measured float32 matmul peak "
-          f"{peak / 1e9:.1f} GFLOP/s (2048^3)")
-    from algt.config import load_config
-
+    print(f"torch {torch.__version__}, {args.threads} threads, CPU capability "
+          f"{torch.backends.cpu.get_cpu_capability()}")
     for path in args.configs:
-        batch = args.batch or int(load_config(path)["data"]["batch_size"])
-        bench_config(Path(path).resolve(), args.steps, batch, peak)
+        bench_config(Path(path).resolve(), args.levers, args.steps, args.rounds)
 
 
 if __name__ == "__main__":

@@ -79,7 +79,8 @@ def main() -> int:
 
     from algt import models
     from algt.config import load_config
-    from algt.engine import build_optimizer, build_scheduler, predict_batch, train_steps
+    from algt.engine import enter_stage, predict_batch, train_steps
+    from algt.training import build_training
 
     overrides = ["model.pretrained=false", *args.overrides]
     if args.cpu_smoke:
@@ -109,22 +110,15 @@ def main() -> int:
     t0 = time.perf_counter()
     images, targets, contexts = synthetic_items(cfg, args.samples, device)
     print(f"  data: {args.samples} synthetic samples in {time.perf_counter() - t0:.1f} s")
-    torch.manual_seed(0)
-    model = models.build_model(dict(cfg["model"])).to(device)
-    if cfg["train"]["channels_last"]:
-        model = model.to(memory_format=torch.channels_last)
+    cfg = {**cfg, "stages": stages, "train": {**cfg["train"], "warmup_steps": min(int(cfg["train"]["warmup_steps"]), 20)}}
+    model, optimizer, scheduler = build_training(cfg, device)
     print(f"  model: {sum(p.numel() for p in model.parameters()) / 1e6:.1f} M parameters")
-    optimizer = build_optimizer(model, cfg["train"])
-    scheduler = build_scheduler(optimizer, stages, min(int(cfg["train"]["warmup_steps"]), 20),
-                                float(cfg["train"]["min_lr_ratio"]))
     if use_cuda:
         torch.cuda.reset_peak_memory_stats(device)
     stream = batches(images, targets, batch)
     falling, step = True, 0
     for stage in stages:
-        if model.has_regressor:
-            model.set_regressor_trainable(not stage["freeze_regressor"])
-        criterion = models.build_criterion({**cfg["loss"], **stage["losses"]})
+        criterion = enter_stage(model, cfg, stage)
         losses, stamps = [], []
 
         def on_step(s, logs):

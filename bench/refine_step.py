@@ -1,7 +1,8 @@
 """Cost of the point refinement: one training step of the demo model with and without ``model.refine_points``.
 
-A step is forward, criterion (Hungarian matching included), backward and a fused AdamW step on a
-random batch in the model's view, channels-last as the demo trains. The two models alternate
+A step is the engine's (:func:`algt.engine.train_steps`: forward, criterion with the Hungarian
+matching, backward, clipping, fused AdamW) on a random batch in the model's view, the model and
+optimizer built as ``algt train`` builds them (channels-last as the demo trains). The two models alternate
 within one process so that the machine's load affects both alike; prints ms per step (median over
 the repeats) and the ratio.
 
@@ -11,6 +12,7 @@ the repeats) and the ratio.
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import time
 
@@ -28,36 +30,37 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     from algt.config import load_config
-    from algt.models import build_criterion, build_model, num_control_points
+    from algt.data.view import view_side
+    from algt.engine import enter_stage, train_steps
+    from algt.models import num_control_points
+    from algt.training import build_training
 
-    cfg = load_config(args.config)
-    side = cfg["model"]["input_size"] or 512
-    n_cp = num_control_points(cfg["model"])
-    torch.manual_seed(0)
-    images = torch.rand(args.batch, 3, side, side).contiguous(memory_format=torch.channels_last)
-    targets = [{"points": torch.rand(2, n_cp, 2), "sdf_context": torch.rand(side, side),
-                "sdf_ego_context": torch.rand(side, side)} for _ in range(args.batch)]
     runs = {}
     for refine in (False, True):
-        model = build_model({**cfg["model"], "refine_points": refine}).train().to(memory_format=torch.channels_last)
-        optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4, fused=True)
-        runs["refine" if refine else "plain"] = (model, build_criterion(cfg["loss"]), optimizer)
+        cfg = load_config(args.config, [f"model.refine_points={str(refine).lower()}", "model.pretrained=false",
+                                        f"data.batch_size={args.batch}"])
+        model, optimizer, scheduler = build_training(cfg, torch.device("cpu"))
+        criterion = enter_stage(model, cfg, cfg["stages"][-1])
+        m = cfg["model"]
+        side, n_cp = view_side(512, m["input_crop"], m["input_size"]), num_control_points(m)
+        g = torch.Generator().manual_seed(0)
+        images = torch.rand(args.batch, 3, side, side, generator=g)
+        targets = [{"points": torch.rand(2, n_cp, 2, generator=g), "sdf_context": torch.rand(side, side, generator=g),
+                    "sdf_ego_context": torch.rand(side, side, generator=g)} for _ in range(args.batch)]
+        runs["refine" if refine else "plain"] = (model, criterion, optimizer, scheduler,
+                                                 itertools.repeat((images, targets)), float(cfg["train"]["grad_clip"]))
 
-    def step(model, criterion, optimizer) -> None:
-        losses = criterion(model(images), targets)
-        losses["loss"].backward()
-        optimizer.step()
-        optimizer.zero_grad(set_to_none=True)
+    def steps(model, criterion, optimizer, scheduler, batches, clip, n: int) -> None:
+        train_steps(model, criterion, batches, optimizer, scheduler, torch.device("cpu"), first_step=0,
+                    num_steps=n, grad_clip=clip)
 
     times: dict[str, list[float]] = {name: [] for name in runs}
-    for name, run in runs.items():  # warm-up
-        for _ in range(2):
-            step(*run)
+    for run in runs.values():  # warm-up
+        steps(*run, 2)
     for _ in range(args.repeats):
         for name, run in runs.items():
             t0 = time.perf_counter()
-            for _ in range(args.steps):
-                step(*run)
+            steps(*run, args.steps)
             times[name].append((time.perf_counter() - t0) / args.steps * 1000)
     plain, refine = statistics.median(times["plain"]), statistics.median(times["refine"])
     extra = sum(p.numel() for p in runs["refine"][0].refiner.parameters())

@@ -1,0 +1,116 @@
+"""Inference cost per pose of ``algt map``: :meth:`algt.mapping.ModelDriver.predict` at batch 1, 16, 64.
+
+The driver gets 512x512 context crops (the sample directory's, cycled) as ``algt map`` cuts them
+and returns one successor graph per pose (:func:`algt.engine.predict_batch`: the model's forward
+pass, then the post-processing: decoding and aggregating the paths). Prints ms per pose of the
+whole call and of the forward pass alone (the rest is the post-processing), the median over
+``--repeats``; with ``--amp bf16`` also the forward pass under bf16 autocast and the largest
+difference of its scores and points from float32's.
+
+  .venv/bin/algt synth /tmp/prof-data --samples 32 --seed 3 --split train
+  .venv/bin/python bench/bench_map_inference.py --data /tmp/prof-data [--checkpoint runs/demo/train/checkpoint-last.pt]
+      [--batches 1 16 64] [--threads 2]
+
+Without ``--checkpoint`` the demo configuration's model with random weights: every query then scores
+about the same, so the post-processing aggregates more paths than a trained model's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def load_contexts(data: str, count: int) -> np.ndarray:
+    """(count, 512, 512, 3) uint8 context crops of a sample directory's samples, cycled."""
+    from algt.data.sample import list_samples, read_sample
+
+    ids = list_samples(data)
+    if not ids:
+        raise SystemExit(f"{data}: no complete samples (*-graph.gpickle) in this directory")
+    crops = [np.asarray(read_sample(data, i, with_masks=False).rgb_context) for i in ids[:count]]
+    return np.stack([crops[i % len(crops)] for i in range(count)])
+
+
+def build_driver(checkpoint: str | None, device: torch.device):
+    from algt.mapping import ModelDriver
+
+    if checkpoint:
+        from algt.inference import load_predictor
+
+        model, postprocess, _ = load_predictor(checkpoint, device)
+    else:
+        from algt import models
+        from algt.config import load_config
+
+        cfg = load_config(REPO / "configs/demo.yaml", ["model.pretrained=false"])
+        torch.manual_seed(0)
+        model, postprocess = models.build_model(dict(cfg["model"])).eval(), models.build_postprocess(cfg)
+    return ModelDriver(model, postprocess, device), model
+
+
+def median_time(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", required=True, help="a sample directory (its context crops are the poses' crops)")
+    parser.add_argument("--checkpoint", default=None, help="a trained checkpoint (default: random demo weights)")
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--amp", choices=("none", "bf16"), default="none",
+                        help="also time the forward pass under bf16 autocast and compare its outputs")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.device("cpu")
+    driver, model = build_driver(args.checkpoint, device)
+    contexts = load_contexts(args.data, max(args.batches))
+    poses = [(256.0, 256.0, 0.0)] * len(contexts)  # the driver reads the crops; poses only pass through
+    print(f"torch {torch.__version__}, {args.threads} thread(s); "
+          f"{'checkpoint ' + args.checkpoint if args.checkpoint else 'demo model, random weights'}")
+    print(f"| batch | predict ms/pose | forward ms/pose | post-processing ms/pose |"
+          + (" bf16 forward ms/pose |" if args.amp == "bf16" else ""))
+    print("|------:|----------------:|----------------:|------------------------:|"
+          + ("---------------------:|" if args.amp == "bf16" else ""))
+    worst = {}
+    for b in args.batches:
+        crops = contexts[:b]
+        images = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float().div(255.0)
+        total = median_time(lambda: driver.predict(crops, poses[:b]), args.repeats)
+        with torch.inference_mode():
+            forward = median_time(lambda: model(images), args.repeats)
+        line = f"| {b:5d} | {total * 1000 / b:15.1f} | {forward * 1000 / b:15.1f} | {(total - forward) * 1000 / b:23.1f} |"
+        if args.amp == "bf16":
+            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+                half = median_time(lambda: model(images), args.repeats)
+                low = model(images)
+            with torch.inference_mode():
+                full = model(images)
+            for key in ("pred_logits", "pred_points"):
+                a, c = full[key].float(), low[key].float()
+                diff = (a.sigmoid() - c.sigmoid()) if key == "pred_logits" else (a - c) * 256
+                worst[key] = max(worst.get(key, 0.0), float(diff.abs().max()))
+            line += f" {half * 1000 / b:20.1f} |"
+        print(line)
+    if worst:
+        print(f"bf16 vs float32: largest score difference {worst['pred_logits']:.4f}, "
+              f"largest point difference {worst['pred_points']:.2f} ROI px")
+
+
+if __name__ == "__main__":
+    main()
