@@ -21,89 +21,176 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-__all__ = ["DEFAULTS", "STAGE_DEFAULTS", "RESUME_FREE_KEYS", "load_config", "apply_overrides", "merge",
+from algt.graph import AGGREGATION_RULES, REPRESENTATIONS
+
+__all__ = ["DEFAULTS", "STAGE_DEFAULTS", "MEANINGS", "RESUME_FREE_KEYS", "describe", "load_config", "apply_overrides", "merge",
            "save_config", "validate", "total_steps", "check_value", "config_differences", "check_resume"]
 
 
-def _defaults() -> dict:
-    from algt.models import LOSS_DEFAULTS, MODEL_DEFAULTS, POSTPROCESS_DEFAULTS
-
-    return {
-        "seed": 0,
-        "model": copy.deepcopy(dict(MODEL_DEFAULTS)),
-        "loss": copy.deepcopy(dict(LOSS_DEFAULTS)),
-        "postprocess": copy.deepcopy(dict(POSTPROCESS_DEFAULTS)),  # decodes the model's representation
-        "data": {
-            "train_dir": None,        # directory of samples (algt.data.sample format)
-            "val_dir": None,          # directory of samples for validation (None: no validation)
-            "stream": False,          # train on the synthetic stream instead of train_dir
-            "stream_split": "train",
-            "val_samples": 0,         # >0 and no val_dir: validate on this many synthetic eval samples
-            "batch_size": 8,          # per process
-            "num_workers": 0,         # DataLoader workers for train_dir (the stream runs in-process)
-            "cache": False,           # keep train_dir/val_dir items (in the model's view) in memory
-            "augment": {
-                "enabled": True,
-                "brightness": 0.2,    # multiplicative jitter, +-
-                "contrast": 0.2,
-                "saturation": 0.2,
-                "hue": 0.02,          # fraction of the hue circle, +-
-                "blur_prob": 0.2,
-                "blur_sigma": 1.0,    # pixels, max
-                "noise_std": 0.02,    # additive Gaussian noise on [0, 1] images
-                "context_dropout": 0.0,  # black out the view outside the ROI, as the real ROI-only input (algt.data.augment)
-            },
+# Every key: (default, meaning). DEFAULTS holds the defaults; ``algt train --print-config`` prints both.
+# None in a model key means "the backbone's own default" (named in its meaning).
+_SPEC: dict = {
+    "seed": (0, "random seed of the weights' initialisation, the data order and the augmentation"),
+    "model": {
+        "backbone": ("pspnet+resnet50", "a name of algt.models.backbone.list_backbones()"),
+        "encoder": (None, "PSPNet encoder resnet18/34/50/101/152 of pspnet* backbones (null: resnet50 for "
+                          "pspnet*, resnet18 for pspnet-r18*)"),
+        "output_stride": (None, "PSPNet encoder stride 8 (null: 8) or 16 (4x cheaper layer4); "
+                                "efficientnet_lite0: 32 (null), 16 or 8"),
+        "fusion_dim": (None, "channels of each projected feature in fused backbones (null: 256)"),
+        "frozen_stages": (None, "efficientnet_lite0: stem + first k stages frozen (null: none frozen)"),
+        "pretrained": (False, "ImageNet weights (torchvision download, or efficientnet_lite0's PyPI wheel)"),
+        "weights_path": (None, "local state_dict of the torchvision ImageNet model, instead of downloading "
+                               "(algt train --backbone-weights)"),
+        "input_crop": (None, "side (px) of the central part of the 512 context the model sees (256: the ROI "
+                             "alone; null: the whole context)"),
+        "input_size": (None, "side the (cropped) image is resized to inside the model (null: as given); "
+                             "masks come out at this size"),
+        "feature_size": (None, "features adaptively pooled to this side before the transformer (null: as the "
+                               "backbone gives them)"),
+        "representation": ("polyline", "path representation: polyline | bezier (algt.graph.curves)"),
+        "points": (None, "polyline points (null: 20) or Bezier degree (null: 10)"),
+        "hidden_dim": (128, "transformer width c"),
+        "enc_layers": (4, "transformer encoder layers n_enc"),
+        "dec_layers": (4, "transformer decoder layers n_dec"),
+        "num_queries": (10, "path queries n_Q"),
+        "nheads": (8, "attention heads"),
+        "dim_feedforward": (1024, "transformer feed-forward width"),
+        "dropout": (0.1, "transformer dropout"),
+        "aux_loss": (False, "DETR's auxiliary losses: every earlier decoder layer decoded, matched and weighted "
+                            "like the last"),
+        "anchors": ("none", "end-point anchor queries: none (the method) | border (each query refines a path "
+                            "from the ego to a point on the ROI border; algt.models.anchors)"),
+        "exist_features": ("query", "what the existence head reads: query (the decoder output, the method) | "
+                                    "path (+ backbone features along the query's path) | mask (+ the mask "
+                                    "head's ego-lane probability at its points; needs mask_head)"),
+        "query_groups": (1, "Group DETR: G sets of n_Q queries trained side by side, group 0 decoded at "
+                            "inference (1: the method)"),
+        "mask_head": (False, "a light head predicting the lane masks from the encoder output (supervised by "
+                             "loss.mask_weight); for backbones without the PSPNet regressor"),
+        "refine_points": (False, "the last layer's polyline points moved by offsets read from the backbone's "
+                                 "fine feature maps (algt.models.refine)"),
+    },
+    "loss": {
+        "alpha": (5.0, "weight of the control points: L1 in the matching cost, MSE (or points_loss) in the loss"),
+        "beta": (1.0, "weight of the existence BCE"),
+        "mask_weight": (1.0, "weight of the BCE of each lane mask (regressor or mask head); 0 skips it"),
+        "match_alpha": (None, "control-point weight of the matching cost alone (null: alpha)"),
+        "match_beta": (None, "existence weight of the matching cost alone (null: beta)"),
+        "match_anchor": (0.0, "matching cost of a GT path's end point to a query's anchor, L1 (0: off; models "
+                              "with anchors)"),
+        "noobject_weight": (1.0, "weight of the unmatched queries in the existence BCE (DETR's eos_coef; 1: the "
+                                 "method)"),
+        "points_loss": ("mse", "loss of the matched control points: mse (the method) | l1"),
+        "ignore_radius": (0.0, "ROI px: unmatched queries within this distance of a GT path at every control "
+                               "point are left out of the existence BCE (0: off, the method)"),
+    },
+    "postprocess": {
+        "p_min": (0.5, "existence score a path needs to be kept"),
+        "d_max": (8.0, "merge radius of the aggregation, ROI pixels (1.2 m)"),
+        "curve_samples": (20, "points per decoded Bezier curve"),
+        "aggregation": ("nearest", "merge rule: nearest (the method) | divergence (splits placed where the paths "
+                                   "part; algt.graph.aggregate)"),
+        "p_rel": (0.0, "also keep the paths scoring >= p_rel x the image's best score (0: off, the method; 1: "
+                       "at least the best path)"),
+    },
+    "data": {
+        "train_dir": (None, "directory of training samples (algt.data.sample format)"),
+        "val_dir": (None, "directory of validation samples (null: no validation, unless val_samples)"),
+        "stream": (False, "train on the synthetic stream instead of train_dir"),
+        "stream_split": ("train", "split style of the synthetic stream: train | eval"),
+        "val_samples": (0, "> 0 and no val_dir: validate on this many synthetic eval samples"),
+        "batch_size": (8, "samples per step, per process"),
+        "num_workers": (0, "DataLoader workers for train_dir (the stream runs in-process)"),
+        "cache": (False, "keep the train_dir/val_dir items (in the model's view) in memory"),
+        "augment": {
+            "enabled": (True, "colour, blur and noise augmentation of the training images"),
+            "brightness": (0.2, "multiplicative brightness jitter, +-"),
+            "contrast": (0.2, "contrast jitter, +-"),
+            "saturation": (0.2, "saturation jitter, +-"),
+            "hue": (0.02, "hue jitter, fraction of the hue circle, +-"),
+            "blur_prob": (0.2, "probability of a Gaussian blur"),
+            "blur_sigma": (1.0, "largest blur sigma, pixels"),
+            "noise_std": (0.02, "additive Gaussian noise on [0, 1] images"),
+            # the real ROI-only crops are padded with black into the 512 context (algt.data.augment)
+            "context_dropout": (0.0, "probability of blacking out the view outside the ROI"),
         },
-        "train": {
-            "lr": 1e-4,
-            "backbone_lr": 1e-5,      # learning rate of the (pretrained) backbone parameters
-            "weight_decay": 1e-4,
-            "warmup_steps": 100,      # linear warm-up at the start of every stage, then cosine
-            "min_lr_ratio": 0.01,     # cosine floor as a fraction of the peak learning rate
-            "grad_clip": 0.1,         # max gradient L2 norm (0: off)
-            "amp": "none",            # none | bf16 | fp16 (fp16 on CUDA only)
-            "device": "auto",         # auto | cpu | cuda
-            "log_every": 10,          # steps between metrics-log lines
-            "val_every": 500,         # steps between validations (0: only at the end)
-            "ckpt_every": 500,        # steps between checkpoint-last.pt writes (0: only at the end)
-            "best_metric": "apls",    # validation metric that selects checkpoint-best.pt
-            "best_mode": "max",       # max | min
-            "threads": 0,             # torch.set_num_threads (0: the usable cores / processes per node)
-            "channels_last": False,   # channels-last weights and activations (faster convolutions on a CPU)
-        },
-        "stages": [
-            {"name": "paths", "steps": 1000, "losses": {}, "freeze_regressor": False, "lr_scale": 1.0},
-        ],
-    }
+    },
+    "train": {
+        "lr": (1e-4, "peak learning rate of the new layers"),
+        "backbone_lr": (1e-5, "learning rate of the weights loaded pretrained (the ImageNet encoders)"),
+        "weight_decay": (1e-4, "AdamW weight decay"),
+        "warmup_steps": (100, "linear warm-up at the start of every stage, then cosine decay"),
+        "min_lr_ratio": (0.01, "cosine floor, fraction of the peak learning rate"),
+        "grad_clip": (0.1, "largest gradient L2 norm (0: off)"),
+        "amp": ("none", "autocast: none | bf16 | fp16 (fp16 on CUDA only)"),
+        "device": ("auto", "auto (CUDA when a GPU is present, else the CPU) | cpu | cuda; under torchrun each "
+                           "process takes the GPU of its local rank"),
+        "log_every": (10, "steps between metrics-log lines"),
+        "val_every": (500, "steps between validations (0: only at the end)"),
+        "ckpt_every": (500, "steps between checkpoint-last.pt writes (0: only at the end)"),
+        "best_metric": ("apls", "validation metric that selects checkpoint-best.pt"),
+        "best_mode": ("max", "max | min: whether a larger best_metric is better"),
+        "threads": (0, "torch CPU threads (0: the usable cores divided among the processes of a node)"),
+        "channels_last": (False, "channels-last weights and activations (faster convolutions on a CPU)"),
+    },
+}
+#: The keys of one entry of ``stages`` (a list: one entry per training stage, run in order).
+_STAGE_SPEC: dict = {
+    "name": ("stage", "the stage's name (in logs and checkpoints)"),
+    "steps": (1000, "optimisation steps of the stage"),
+    "losses": ({}, "loss: keys overridden during this stage (e.g. {mask_weight: 0} trains the paths only)"),
+    "freeze_regressor": (False, "freeze the PSPNet ego-lane regressor (no gradients, eval-mode BatchNorm)"),
+    "lr_scale": (1.0, "factor on both learning rates during this stage"),
+}
 
 
-STAGE_DEFAULTS = {"name": "stage", "steps": 1000, "losses": {}, "freeze_regressor": False, "lr_scale": 1.0}
+def _values(spec: Mapping) -> dict:
+    return {k: _values(v) if isinstance(v, dict) else copy.deepcopy(v[0]) for k, v in spec.items()}
 
 
-class _LazyDefaults(Mapping):
-    """:data:`DEFAULTS` is built on first use (it needs ``algt.models``, which imports torch)."""
-
-    _value: dict | None = None
-
-    def _get(self) -> dict:
-        if self._value is None:
-            self._value = _defaults()
-        return self._value
-
-    def __getitem__(self, key):
-        return self._get()[key]
-
-    def __iter__(self):
-        return iter(self._get())
-
-    def __len__(self):
-        return len(self._get())
-
-    def __repr__(self):
-        return repr(self._get())
+STAGE_DEFAULTS: dict = _values(_STAGE_SPEC)
+DEFAULTS: dict = {**_values(_SPEC), "stages": [{**STAGE_DEFAULTS, "name": "paths"}]}
 
 
-DEFAULTS: Mapping[str, Any] = _LazyDefaults()
+def _meanings(spec: Mapping, prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for key, value in spec.items():
+        out.update(_meanings(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value[1]})
+    return out
+
+
+#: Dotted key -> its meaning (stage keys as ``stages.<key>``).
+MEANINGS: dict[str, str] = {**_meanings(_SPEC), **_meanings(_STAGE_SPEC, "stages.")}
+
+
+def describe(cfg: Mapping) -> str:
+    """Every key of a resolved config as YAML-like lines ``key: value  # meaning (default: d)``."""
+    lines = []
+
+    def walk(values: Mapping, defaults: Mapping, prefix: str, indent: str) -> None:
+        for key, value in values.items():
+            dotted = f"{prefix}{key}"
+            if isinstance(value, dict) and dotted != "stages.losses" and key in defaults and isinstance(defaults[key], dict):
+                lines.append(f"{indent}{key}:")
+                walk(value, defaults[key], dotted + ".", indent + "  ")
+                continue
+            default = defaults.get(key)
+            note = "" if value == default else f" (default: {_yaml_value(default)})"
+            lines.append(f"{indent}{key}: {_yaml_value(value)}  # {MEANINGS.get(dotted, '')}{note}")
+
+    walk({k: v for k, v in cfg.items() if k != "stages"}, DEFAULTS, "", "")
+    lines.append("stages:  # one entry per training stage, run in order")
+    for stage in cfg["stages"]:
+        for i, (key, value) in enumerate(stage.items()):
+            default = STAGE_DEFAULTS[key]
+            note = "" if value == default else f" (default: {_yaml_value(default)})"
+            lines.append(f"  {'- ' if i == 0 else '  '}{key}: {_yaml_value(value)}  # {MEANINGS[f'stages.{key}']}{note}")
+    return "\n".join(lines)
+
+
+def _yaml_value(value: Any) -> str:
+    return yaml.safe_dump(value, default_flow_style=True, width=1000).strip().removesuffix("\n...").strip()
 
 
 # --------------------------------------------------------------------------- value checks
@@ -142,9 +229,9 @@ _RANGES = {
     "stages.steps": _NON_NEGATIVE, "stages.lr_scale": _NON_NEGATIVE,
 }
 _CHOICES = {
-    "model.representation": ("polyline", "bezier"), "data.stream_split": ("train", "eval"),
+    "model.representation": REPRESENTATIONS, "data.stream_split": ("train", "eval"),
     "model.anchors": ("none", "border"), "loss.points_loss": ("mse", "l1"),
-    "model.exist_features": ("query", "path", "mask"), "postprocess.aggregation": ("nearest", "divergence"),
+    "model.exist_features": ("query", "path", "mask"), "postprocess.aggregation": AGGREGATION_RULES,
     "train.amp": ("none", "bf16", "fp16"), "train.device": ("auto", "cpu", "cuda"), "train.best_mode": ("max", "min"),
 }
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list",

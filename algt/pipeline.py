@@ -181,9 +181,9 @@ def oracle_submission(gt_all: Mapping, representation: Representation, d_max: fl
 
 def oracle_scores(annotations: Mapping, workers: int = 1):
     """The polyline-20 oracle of an eval split: what a perfect polyline-20 predictor scores."""
-    from algt.graph.aggregate import DEFAULT_D_MAX
+    from algt.config import DEFAULTS
 
-    graphs = {sid: oracle_graph(g, Representation("polyline", 20), DEFAULT_D_MAX)
+    graphs = {sid: oracle_graph(g, Representation("polyline", 20), DEFAULTS["postprocess"]["d_max"])
               for splits in annotations.values() for sid, g in splits["eval"].items()}
     return score_graphs(annotations, graphs, workers)[1]
 

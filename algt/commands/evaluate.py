@@ -18,8 +18,8 @@ planned on both graphs, MMD / MED (pixels, lower is better) and SR (see algt.met
 examples:
   algt evaluate ../shared/urbanlanegraph/example_submission_succ_lgp_eval.pickle \\
                 ../shared/urbanlanegraph/annotations_successor_lgp_eval.pickle
-  algt evaluate pred.pickle gt.pickle --split eval --json scores.json --workers 2
-  algt evaluate runs/map/full_lgp.pickle data/synth-full/annotations_full_lgp.pickle --task full
+  algt evaluate runs/demo/submission.pickle runs/demo/data/eval/annotations.pickle --json scores.json --workers 2
+  algt evaluate runs/map/full_lgp.pickle data/full/annotations_full_lgp.pickle --task full   # after 'algt map'
 """
 
 

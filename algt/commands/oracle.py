@@ -10,24 +10,28 @@ write the result as a benchmark submission. Scoring it with 'algt evaluate' give
 predictor of that representation could reach.
 
 examples:
-  algt oracle annotations.pickle --representation polyline --points 20 --out oracle-poly20.pickle
-  algt oracle annotations.pickle --representation bezier --points 10 --d-max 8 --out oracle-bez10.pickle
-  algt evaluate oracle-poly20.pickle annotations.pickle
+  algt oracle runs/demo/data/eval/annotations.pickle --representation polyline --points 20 --out oracle-poly20.pickle
+  algt oracle runs/demo/data/eval/annotations.pickle --representation bezier --points 10 --d-max 8 \\
+      --out oracle-bez10.pickle
+  algt evaluate oracle-poly20.pickle runs/demo/data/eval/annotations.pickle
 """
 
 
 def add_arguments(parser) -> None:
-    from algt.graph.aggregate import DEFAULT_D_MAX
+    from algt.config import DEFAULTS
+    from algt.graph import AGGREGATION_RULES, REPRESENTATIONS
+
+    d_max = DEFAULTS["postprocess"]["d_max"]
 
     parser.add_argument("gt", help="ground truth in the benchmark format R[city][split][id] -> DiGraph")
-    parser.add_argument("--representation", choices=("polyline", "bezier"), default="polyline")
+    parser.add_argument("--representation", choices=REPRESENTATIONS, default="polyline")
     parser.add_argument("--points", type=int, default=None,
                         help="polyline points (default 20) or Bezier degree (default 10)")
     parser.add_argument("--decode-points", type=int, default=20,
                         help="points sampled along each decoded Bezier curve (default 20)")
-    parser.add_argument("--d-max", type=float, default=DEFAULT_D_MAX,
-                        help=f"aggregation merge radius in pixels (default {DEFAULT_D_MAX})")
-    parser.add_argument("--aggregation", choices=("nearest", "divergence"), default="nearest",
+    parser.add_argument("--d-max", type=float, default=d_max,
+                        help=f"aggregation merge radius in pixels (default {d_max})")
+    parser.add_argument("--aggregation", choices=AGGREGATION_RULES, default="nearest",
                         help="merge rule: nearest (the method's, default) or divergence (splits where paths part)")
     parser.add_argument("--out", required=True, help="output submission pickle")
 

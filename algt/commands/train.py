@@ -8,16 +8,26 @@ Train as the config says: DEFAULTS <- the YAML file (and its 'base:') <- key=val
 Writes to --out: config.yaml (the resolved config), checkpoint-last.pt, checkpoint-best.pt (by
 train.best_metric on the validation split), metrics.jsonl and TensorBoard events (tensorboard/).
 
+Every key, its default and its meaning: algt train --print-config [CFG]. train.device (auto, the
+default: CUDA when a GPU is present, else the CPU; or cpu, cuda) picks the device; under torchrun
+each process takes the GPU of its local rank.
+
 examples:
-  # single process (CPU or one GPU)
-  algt train --config configs/demo.yaml --out runs/demo
-  algt train --config configs/paper/default.yaml data.train_dir=data/train data.val_dir=data/val \\
+  algt train --print-config configs/demo.yaml           # every key: value, meaning, default
+  # single process (CPU or one GPU), on the data a fresh 'algt demo' generated
+  algt train --config configs/demo.yaml data.train_dir=runs/demo/data/train \\
+      data.val_dir=runs/demo/data/eval --out runs/train-demo
+  algt train --config configs/demo.yaml data.train_dir=runs/demo/data/train \\
+      data.val_dir=runs/demo/data/eval train.device=cpu train.lr=3e-4 --out runs/train-lr3e-4
+  # continuing a killed run (same result as an uninterrupted one)
+  algt train --config runs/train-demo/config.yaml --out runs/train-demo \\
+      --resume runs/train-demo/checkpoint-last.pt
+  # the paper's model on prepared UrbanLaneGraph samples (docs/training.md)
+  algt train --config configs/paper/default.yaml data.train_dir=data/ulg/train data.val_dir=data/ulg/eval \\
       train.amp=bf16 --out runs/paper
-  # overrides, and continuing a killed run (same result as an uninterrupted one)
-  algt train --config configs/demo.yaml model.hidden_dim=64 train.lr=3e-4 --out runs/demo64
-  algt train --config configs/demo.yaml --out runs/demo --resume runs/demo/checkpoint-last.pt
   # several GPUs (nccl) or CPU processes (gloo) on one machine, DistributedDataParallel
-  torchrun --nproc_per_node 4 -m algt train --config configs/paper/default.yaml --out runs/paper
+  torchrun --nproc_per_node 4 -m algt train --config configs/paper/default.yaml data.train_dir=data/ulg/train \\
+      data.val_dir=data/ulg/eval --out runs/paper
   # multi-node: the same on each node
   torchrun --nnodes 2 --node_rank 0 --nproc_per_node 8 --master_addr HOST --master_port 29500 \\
       -m algt train --config configs/paper/default.yaml --out runs/paper
@@ -38,10 +48,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--backbone-weights", default=None, metavar="PATH",
                         help="pretrained backbone weights file (sets model.weights_path)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs only)")
+    parser.add_argument("--print-config", nargs="?", const=True, default=None, metavar="CFG",
+                        help="print every config key of CFG (or --config, or the defaults; with the overrides) "
+                             "with its value, its meaning and its default where it differs, then exit")
 
 
 def run(args) -> int:
     import sys
+
+    if args.print_config is not None:  # before the torch imports: a config question answers at once
+        from algt.config import describe, load_config
+
+        path = args.config if args.print_config is True else args.print_config
+        print(describe(load_config(path, args.overrides)))
+        return 0
 
     from algt import distributed
     from algt.config import load_config

@@ -10,3 +10,9 @@ CONTEXT_SIZE = 512
 ROI_OFFSET = (CONTEXT_SIZE - ROI_SIZE) // 2  # 128: the ROI is context[128:384, 128:384]
 EGO_ROI_XY = (128.0, 255.0)
 METRES_PER_PIXEL = 0.15
+
+# The registries of choices (here, import-light, so that the command line and the config checks
+# can name them without importing numpy/scipy): path representations (algt.graph.curves) and
+# aggregation rules (algt.graph.aggregate).
+REPRESENTATIONS = ("polyline", "bezier")
+AGGREGATION_RULES = ("nearest", "divergence")

@@ -38,11 +38,12 @@ import networkx as nx
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["DEFAULT_P_MIN", "DEFAULT_D_MAX", "AGGREGATION_RULES", "aggregate_paths"]
+from algt.config import DEFAULTS
+from algt.graph import AGGREGATION_RULES
 
-DEFAULT_P_MIN = 0.5
-DEFAULT_D_MAX = 8.0  # pixels (1.2 m); half of a typical 13 px node spacing plus margin
-AGGREGATION_RULES = ("nearest", "divergence")
+__all__ = ["AGGREGATION_RULES", "aggregate_paths"]
+
+_POSTPROCESS = DEFAULTS["postprocess"]  # p_min, d_max (pixels; half of a typical 13 px node spacing plus margin)
 SNAP_PX = 2.0  # divergence rule: a split this close to an existing node reuses it
 ON_GRAPH_PX = 1.0  # divergence rule: a point this close to an edge is on the graph (the walk back stops)
 RAMP_EPS_PX = 0.5  # divergence rule: the walk back goes on while the distance falls, or rises by less
@@ -124,10 +125,10 @@ def _merge_by_divergence(graph: nx.DiGraph, positions: list, points: np.ndarray,
 def aggregate_paths(
     paths: Sequence[np.ndarray],
     scores: Sequence[float] | None = None,
-    p_min: float = DEFAULT_P_MIN,
-    d_max: float = DEFAULT_D_MAX,
-    rule: str = "nearest",
-    p_rel: float = 0.0,
+    p_min: float = _POSTPROCESS["p_min"],
+    d_max: float = _POSTPROCESS["d_max"],
+    rule: str = _POSTPROCESS["aggregation"],
+    p_rel: float = _POSTPROCESS["p_rel"],
 ) -> nx.DiGraph:
     """Merge paths (each (L_i, 2) pixels) with scores in [0, 1] into a DiGraph (rules above)."""
     if rule not in AGGREGATION_RULES:

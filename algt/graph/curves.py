@@ -11,7 +11,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import comb
 
-from algt.graph import ROI_SIZE
+from algt.graph import REPRESENTATIONS, ROI_SIZE
 
 __all__ = [
     "REPRESENTATIONS",
@@ -28,7 +28,6 @@ __all__ = [
     "to_pixels",
 ]
 
-REPRESENTATIONS = ("polyline", "bezier")
 # n of a representation when none is given: polyline points / Bézier degree (the method's sizes;
 # algt.graph.representation.Representation is the object that carries a representation and its n)
 DEFAULT_N = {"polyline": 20, "bezier": 10}

@@ -41,7 +41,7 @@ from torchvision.ops import MLP
 
 from algt.data.view import model_view
 from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
-from algt.graph.aggregate import AGGREGATION_RULES, DEFAULT_D_MAX, DEFAULT_P_MIN, aggregate_paths
+from algt.graph.aggregate import aggregate_paths
 from algt.graph.curves import to_pixels
 from algt.graph.representation import Representation
 from algt.models.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
@@ -235,13 +235,10 @@ class PostProcess(nn.Module):
     (``Representation.from_config(model_cfg)``).
     """
 
-    def __init__(self, representation: Representation = Representation(), p_min: float = DEFAULT_P_MIN,
-                 d_max: float = DEFAULT_D_MAX, curve_samples: int = 20, aggregation: str = "nearest",
-                 p_rel: float = 0.0):
+    def __init__(self, representation: Representation, *, p_min: float, d_max: float, curve_samples: int,
+                 aggregation: str, p_rel: float):
         super().__init__()
         self.representation = representation
-        if aggregation not in AGGREGATION_RULES:
-            raise ValueError(f"unknown postprocess.aggregation {aggregation!r}; choose one of {AGGREGATION_RULES}")
         self.p_min, self.d_max, self.curve_samples, self.aggregation = p_min, d_max, curve_samples, aggregation
         self.p_rel = p_rel
 

@@ -80,9 +80,17 @@ def test_json_form_keeps_list_order(shared):
     gt = cases[0]["gt"]
     g = graph_from_json(gt)
     assert list(g.nodes) == list(range(len(gt["nodes"])))
-    assert sorted(g.edges) == sorted(map(tuple, gt["edges"]))
+    # networkx lists edges by source node, each node's successors in insertion order: the JSON's
+    # order, stably grouped by source (the order the reference's tie-breaking sees)
+    assert list(g.edges) == sorted(map(tuple, gt["edges"]), key=lambda e: e[0])
     assert g.nodes[0]["pos"].dtype == np.float64
     assert graph_to_json(g)["nodes"] == [[float(x), float(y)] for x, y in gt["nodes"]]
+
+
+def test_json_form_keeps_each_nodes_successor_order():
+    g = graph_from_json({"nodes": [[0, 0], [1, 0], [2, 0], [3, 0]], "edges": [[0, 3], [2, 1], [0, 1], [0, 2]]})
+    assert list(g.successors(0)) == [3, 1, 2] and list(g.edges) == [(0, 3), (0, 1), (0, 2), (2, 1)]
+    assert graph_to_json(g)["edges"] == [[0, 3], [0, 1], [0, 2], [2, 1]]
 
 
 @pytest.mark.parametrize("protocol", range(0, pickle.HIGHEST_PROTOCOL + 1))

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 import torch
 
+from algt.config import DEFAULTS
 from algt.graph.curves import encode_path, to_normalised
-from algt.models import MODEL_DEFAULTS, build_criterion, build_model, build_postprocess, num_control_points
+from algt.models import build_criterion, build_model, build_postprocess, num_control_points
 
 
 TINY = {"backbone": "pspnet-r18", "input_size": 64, "feature_size": 4, "hidden_dim": 32, "enc_layers": 1,
@@ -56,7 +57,7 @@ def test_bad_images_and_config_keys_are_clear_errors():
         build_model({"num_querys": 5})
     with pytest.raises(ValueError, match="representation"):
         build_postprocess({"model": {"representation": "spline"}})
-    assert "backbone" in MODEL_DEFAULTS and MODEL_DEFAULTS["num_queries"] == 10
+    assert "backbone" in DEFAULTS["model"] and DEFAULTS["model"]["num_queries"] == 10
 
 
 def test_regressor_freezing_survives_train_mode():

@@ -65,7 +65,9 @@ def test_bad_names_and_options_are_clear_errors():
 def test_efficientnet_lite0_output_stride_keeps_the_pretrained_weights():
     coarse = create_backbone("efficientnet_lite0", pretrained=True).eval()
     fine = create_backbone("efficientnet_lite0", pretrained=True, output_stride=16).eval()
-    assert all(torch.equal(a, b) for a, b in zip(coarse.state_dict().values(), fine.state_dict().values()))
+    coarse_state, fine_state = coarse.state_dict(), fine.state_dict()
+    assert list(coarse_state) == list(fine_state)  # the same tensors by name, none missing or extra
+    assert all(torch.equal(coarse_state[k], fine_state[k]) for k in coarse_state)
     x = torch.randn(1, 3, 64, 64)
     assert coarse(x)["features"].shape[-1] == 2 and fine(x)["features"].shape[-1] == 4
     assert create_backbone("efficientnet_lite0", output_stride=8)(x)["features"].shape[-1] == 8

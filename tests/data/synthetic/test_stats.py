@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import networkx as nx
 import numpy as np
+import pytest
 
 from algt.data.synthetic.stats import compare, format_report, graph_statistics
 
@@ -28,11 +29,26 @@ def test_statistics_of_a_known_tree():
     assert sorted(np.round(s["heading_change_deg"]).tolist()) == [0.0, 90.0]
 
 
-def test_compare_identical_is_zero_ks_and_report_lists_all():
-    s = graph_statistics([_turning_tree()] * 3)
-    rows = compare(s, s)
-    assert all(r["ks"] == 0.0 for r in rows)
-    text = format_report(s, s)
+def _straight_path(length: int) -> nx.DiGraph:
+    g = nx.DiGraph()
+    for k in range(length):
+        g.add_node(k, pos=np.array([128.0, 255.0 - 10.0 * k]))
+    g.add_edges_from((k, k + 1) for k in range(length - 1))
+    return g
+
+
+def test_compare_gives_the_medians_and_ks_of_two_different_samples():
+    real = graph_statistics([_turning_tree()] * 3)  # 21 nodes, 2 paths, 1 split each
+    synth = graph_statistics([_straight_path(11), _straight_path(21), _straight_path(31), _turning_tree()])
+    rows = {r["statistic"]: r for r in compare(real, synth)}
+    # nodes: real {21, 21, 21}, synthetic {11, 21, 31, 21}: the empirical CDFs differ most just
+    # below 21 (0 against 1/4) and at 21 (1 against 3/4): KS 1/4
+    assert rows["nodes"]["ks"] == pytest.approx(0.25)
+    assert rows["nodes"]["real"] == (21.0, 21.0, 21.0) and rows["nodes"]["synthetic"][0] == 21.0
+    # paths: real {2, 2, 2}, synthetic {1, 1, 1, 2}: 3/4 of the synthetic graphs below every real one
+    assert rows["paths"]["ks"] == pytest.approx(0.75)
+    assert compare(real, real)[0]["ks"] == 0.0
+    text = format_report(real, synth)
     for name in ("nodes", "paths", "splits", "path_length_px", "heading_change_deg"):
         assert name in text
 
