@@ -52,11 +52,11 @@ def test_predict_single_image_and_bad_images(checkpoint, tmp_path, capsys):
     assert "padded" in capsys.readouterr().err
 
     bad = tmp_path / "bad.png"
-    cv2.imwrite(str(bad), np.zeros((300, 200, 3), np.uint8))
-    assert main(["predict", str(checkpoint), "--image", str(bad)]) == 2
-    assert "bad.png: expected a 512x512 context crop" in capsys.readouterr().err
+    bad.write_bytes(b"not an image")
+    assert main(["predict", str(checkpoint), "--image", str(bad), "--out", str(out)]) == 2
+    assert "bad.png: not a readable image" in capsys.readouterr().err
     cv2.imwrite(str(bad), np.zeros((512, 512), np.uint8))
-    assert main(["predict", str(checkpoint), "--image", str(bad)]) == 2
+    assert main(["predict", str(checkpoint), "--image", str(bad), "--out", str(out)]) == 2
     assert "3 channels, got 1" in capsys.readouterr().err
 
 

@@ -68,8 +68,8 @@ def test_predict_one_image_writes_the_same_graph(known, tmp_path):
     cv2.imwrite(str(crop), cv2.cvtColor(make_sample("x_0", 2).rgb_context, cv2.COLOR_RGB2BGR))
     out = tmp_path / "graph.json"
     assert main(["predict", str(known[0] / "ckpt.pt"), "--image", str(crop), "--out", str(out)]) == 0
-    graph = json.loads(out.read_text())  # {"nodes": [[x, y], ...], "edges": [[i, j], ...]}
-    nodes = [_key(xy) for xy in graph["nodes"]]
+    graph = json.loads(out.read_text())  # {"nodes": [[x, y], ...], "edges": [[i, j], ...]}, pixels of the image
+    nodes = [_key(np.asarray(xy) - 128) for xy in graph["nodes"]]  # the 512 crop's ROI starts at (128, 128)
     assert (set(nodes), {(nodes[i], nodes[j]) for i, j in graph["edges"]}) == FORK
 
 
