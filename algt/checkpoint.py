@@ -4,9 +4,11 @@ A checkpoint is a dict of ``model``, ``optimizer``, ``scheduler`` (state dicts),
 ``config`` (the resolved config, plain dicts/lists/str/numbers), ``rng`` (python, numpy and torch
 generator states as tensors and lists), ``rng_ranks`` (every process's ``rng``, in rank order,
 where the writer gathered them: ``checkpoint-last.pt`` of a run; None otherwise), ``metrics``
-(the last validation, plain floats) and ``weights_sha256``: the SHA-256 of the model weights
-(:func:`weights_digest`), checked on every load, so that a damaged file is an error naming it
-instead of a silently different model.
+(the last validation, plain floats), ``weights_sha256``: the SHA-256 of the model weights
+(:func:`weights_digest`), and ``checkpoint_sha256``: the SHA-256 of everything else it carries
+(:func:`content_digest`: optimizer and scheduler state, RNG states, config, step). Both are
+checked on every load, so that a damaged file (a flipped byte in Adam's ``exp_avg_sq`` as much
+as in a weight) is an error naming it instead of a silently different model or resumed run.
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ import torch
 
 from algt.fileio import atomic_write
 
-__all__ = ["rng_state", "set_rng_state", "weights_digest", "save_checkpoint", "load_checkpoint", "load_weights",
-           "config_section"]
+__all__ = ["rng_state", "set_rng_state", "weights_digest", "content_digest", "save_checkpoint", "load_checkpoint",
+           "load_weights", "config_section"]
 
 
 def rng_state() -> dict:
@@ -63,6 +65,35 @@ def weights_digest(state_dict: Mapping[str, torch.Tensor]) -> str:
     return digest.hexdigest()
 
 
+_DIGESTS = ("weights_sha256", "checkpoint_sha256")
+
+
+def content_digest(payload: Mapping) -> str:
+    """SHA-256 (hex) of a checkpoint's whole content but its two digests: every tensor's dtype,
+    shape and bytes and every other value's ``repr``, walked in the stored order (containers
+    keep it through ``torch.save`` / ``torch.load``)."""
+    digest = hashlib.sha256()
+
+    def walk(obj):
+        if isinstance(obj, torch.Tensor):
+            digest.update(f"T{obj.dtype}{tuple(obj.shape)}\0".encode())
+            digest.update(obj.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().data)
+        elif isinstance(obj, Mapping):
+            digest.update(f"{{{len(obj)}\0".encode())
+            for key, value in obj.items():
+                walk(key)
+                walk(value)
+        elif isinstance(obj, (list, tuple)):  # torch.load may give either back
+            digest.update(f"[{len(obj)}\0".encode())
+            for value in obj:
+                walk(value)
+        else:
+            digest.update(f"{type(obj).__name__}:{obj!r}\0".encode())
+
+    walk({k: v for k, v in payload.items() if k not in _DIGESTS})
+    return digest.hexdigest()
+
+
 def save_checkpoint(path: str | os.PathLike, *, model: torch.nn.Module, optimizer, scheduler, step: int,
                     config: Mapping, metrics: Mapping | None = None, best: Mapping | None = None,
                     rng_ranks: list | None = None) -> None:
@@ -83,6 +114,7 @@ def save_checkpoint(path: str | os.PathLike, *, model: torch.nn.Module, optimize
         "metrics": {k: float(v) for k, v in (metrics or {}).items()},
         "best": dict(best or {}),
     }
+    payload["checkpoint_sha256"] = content_digest(payload)
     buf = io.BytesIO()
     torch.save(payload, buf)
     atomic_write(path, buf.getvalue())
@@ -107,6 +139,10 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
     elif weights_digest(ckpt["model"]) != stored:
         raise ValueError(f"{path}: damaged checkpoint: the model weights do not match the SHA-256 "
                          "stored with them (re-copy the file or use another checkpoint)")
+    stored = ckpt.get("checkpoint_sha256")  # absent in checkpoints of older algt: weights only
+    if stored is not None and content_digest(ckpt) != stored:
+        raise ValueError(f"{path}: damaged checkpoint: its optimizer, scheduler, RNG or config state does "
+                         "not match the SHA-256 stored with it (re-copy the file or use another checkpoint)")
     return ckpt
 
 
@@ -117,7 +153,14 @@ def config_section(ckpt: Mapping, path: str | os.PathLike, name: str) -> dict:
     if not isinstance(section, Mapping):
         raise ValueError(f"{path}: checkpoint config has no {name!r} section (not written by 'algt train', "
                          "or by an incompatible version)")
-    return dict(section)
+    from algt.config import DEFAULTS, check_value
+
+    defaults = DEFAULTS.get(name, {})
+    out = dict(section)
+    for key, value in out.items():  # the types and ranges of 'algt train' (keys it does not know pass)
+        if key in defaults and not isinstance(defaults[key], Mapping):
+            out[key] = check_value(f"{name}.{key}", value, defaults[key], f"{path} (its config)")
+    return out
 
 
 def load_weights(model: torch.nn.Module, ckpt: Mapping, path: str | os.PathLike) -> None:

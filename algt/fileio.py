@@ -14,21 +14,36 @@ remove is found by :func:`remove_stale_temporaries` (resumed runs call it).
 
 Figures go through the same path: :func:`save_figure` renders a matplotlib figure to memory
 first, :func:`png_bytes` encodes an image array.
+
+Outputs are regular files only, and never one of the command's inputs
+(:func:`check_output_path` with ``inputs``, before any work; :func:`atomic_write` refuses a
+device, FIFO or socket again at the write). A symlink given as an output is followed: the file
+it points to is replaced (atomically, in that file's directory) and the link stays.
+:func:`file_fingerprint` identifies a file by its content (what a resumed run checks) and
+:func:`directory_lock` keeps a second process out of an output directory in use
+(docs/reliability.md).
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import fcntl
+import hashlib
 import io
 import os
 import secrets
+import stat
 from pathlib import Path
+from typing import Iterable, Iterator
 
 __all__ = ["OutputError", "atomic_write", "check_output_path", "make_directory", "save_figure", "png_bytes",
-           "remove_stale_temporaries", "TEMP_GLOB"]
+           "remove_stale_temporaries", "file_fingerprint", "directory_lock", "TEMP_GLOB", "LOCK_FILE"]
 
 #: Glob of the temporary files :func:`atomic_write` creates (hidden, ``.tmp`` suffix).
 TEMP_GLOB = ".*.tmp"
+#: The lock file :func:`directory_lock` holds in an output directory.
+LOCK_FILE = ".algt.lock"
 
 
 class OutputError(OSError):
@@ -68,19 +83,41 @@ def make_directory(directory: str | os.PathLike) -> Path:
     return directory
 
 
-def check_output_path(path: str | os.PathLike) -> Path:
+def check_output_path(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
     """Fail early (before any work) when ``path`` cannot be an output file.
 
     Creates the parent directory if needed; raises :class:`OutputError` when the path is a
-    directory, its parent is not a directory, or the directory is not writable.
+    directory, a device, FIFO or socket, one of ``inputs`` (the same file, through any link;
+    None entries are skipped), its parent is not a directory, or the directory is not writable.
     """
     path = Path(path)
     if path.is_dir():
         raise OutputError(path, "is a directory (give a file name)", errno.EISDIR)
+    _check_regular(path)
+    for source in inputs:
+        if source is not None and _same_file(path, Path(source)):
+            raise OutputError(path, f"is also an input ({source}): give another output path", errno.EEXIST)
     make_directory(path.parent)
     if not os.access(path.parent, os.W_OK | os.X_OK):
         raise OutputError(path, f"cannot write in {path.parent} (permission denied)", errno.EACCES)
     return path
+
+
+def _check_regular(path: Path) -> None:
+    """OutputError when ``path`` (followed through links) exists and is not a regular file."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return  # absent (or a dangling link): a new file is created
+    if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        raise OutputError(path, "is a device, FIFO or socket, not a regular file: give a file name", errno.EINVAL)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)  # hard links and symlinks too
+    except OSError:  # one of them does not exist yet
+        return os.path.realpath(a) == os.path.realpath(b)
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
@@ -91,8 +128,11 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
     path = Path(path)
     if isinstance(data, str):
         data = data.encode("utf-8")
+    if path.is_symlink():  # written through: the link's target is replaced, the link stays
+        path = Path(os.path.realpath(path))
     if path.is_dir():
         raise OutputError(path, "is a directory (give a file name)", errno.EISDIR)
+    _check_regular(path)
     make_directory(path.parent)
     tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
     try:
@@ -170,3 +210,43 @@ def remove_stale_temporaries(*directories: str | os.PathLike) -> list[Path]:
                     tmp.unlink(missing_ok=True)
                     removed.append(tmp)
     return removed
+
+
+def file_fingerprint(path: str | os.PathLike) -> str:
+    """``"<size>:<sha256>"`` of a file's content (about 1 s per GB): what a resumed run checks its
+    inputs against, so that a file replaced at the same path is noticed."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            digest = hashlib.file_digest(fh, "sha256").hexdigest()
+            size = os.fstat(fh.fileno()).st_size
+    except OSError as exc:
+        raise OutputError(path, f"cannot read file ({_problem(exc)})", exc.errno) from exc
+    return f"{size}:{digest}"
+
+
+@contextlib.contextmanager
+def directory_lock(directory: str | os.PathLike) -> Iterator[Path]:
+    """Hold an exclusive lock on an output directory (``flock`` of ``DIR/.algt.lock``) while the
+    block runs; a second holder, in this process or another, gets an :class:`OutputError` at
+    once. The kernel drops the lock when the holder exits, however it ends (kill -9 included);
+    the empty lock file stays."""
+    directory = make_directory(directory)
+    path = directory / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise OutputError(path, f"cannot create the lock file ({_problem(exc)})", exc.errno) from exc
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(directory, "is in use by another algt run (it holds "
+                              f"{LOCK_FILE}); wait for it to finish or give another output directory",
+                              errno.EBUSY) from None
+        try:
+            yield directory
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)

@@ -44,22 +44,12 @@ def configs_dir() -> Path:
 
 def read_context_image(path: str):
     """An RGB crop file -> (512, 512, 3) uint8 context and a note (or None) on padding."""
-    import cv2
     import numpy as np
 
     from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
+    from algt.mapping.io import read_rgb_image
 
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: image not found")
-    raw = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise ValueError(f"{path}: not a readable image")
-    if raw.ndim != 3 or raw.shape[2] != 3:
-        channels = 1 if raw.ndim == 2 else raw.shape[2]
-        raise ValueError(f"{path}: expected an RGB image with 3 channels, got {channels}")
-    if raw.dtype != np.uint8:
-        raise ValueError(f"{path}: expected 8-bit colour, got {raw.dtype}")
-    rgb = cv2.cvtColor(raw, cv2.COLOR_BGR2RGB)
+    rgb = read_rgb_image(path)  # size capped, fully decoded: one line for a damaged file
     if rgb.shape[:2] == (CONTEXT_SIZE, CONTEXT_SIZE):
         return rgb, None
     if rgb.shape[:2] == (ROI_SIZE, ROI_SIZE):

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from algt import models
-from algt.checkpoint import load_checkpoint, save_checkpoint, weights_digest
+from algt.checkpoint import content_digest, load_checkpoint, save_checkpoint, weights_digest
 from algt.cli import main
 from algt.config import load_config
 from helpers_engine import TINY_MODEL, make_sample, write_samples
@@ -91,6 +91,7 @@ def _rewritten(checkpoint, path, edit):
     edit(ckpt)
     ckpt.pop("weights_sha256", None)
     ckpt["weights_sha256"] = weights_digest(ckpt["model"])  # an intact file, only inconsistent
+    ckpt["checkpoint_sha256"] = content_digest(ckpt)
     torch.save(ckpt, path)
     return path
 

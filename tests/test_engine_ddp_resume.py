@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from algt.checkpoint import load_checkpoint
+from algt.checkpoint import content_digest, load_checkpoint
 from algt.config import load_config
 from algt.training import fit
 from helpers_engine import TINY_MODEL, write_samples
@@ -64,6 +64,7 @@ def test_resuming_with_another_number_of_processes_is_refused(tmp_path):
     ckpt = torch.load(path, weights_only=True)
     assert len(ckpt["rng_ranks"]) == 1
     ckpt["rng_ranks"] = ckpt["rng_ranks"] * 2  # as written by a 2-process run
+    ckpt["checkpoint_sha256"] = content_digest(ckpt)
     torch.save(ckpt, path)
     with pytest.raises(ValueError, match=r"run of 2 process\(es\); resume it with 2 \(this run has 1\)"):
         fit(cfg, tmp_path / "run", resume=path, progress=False)

@@ -14,6 +14,10 @@ city_i_X_Y, graphs in city pixels; predicted nodes >= 50 px from every GT node a
 tile offset (X, Y) is subtracted and the metrics without SDA are computed on a 5000x5000 area.
 --task planning: on the same prepared tiles, 100 seeded random walks on the GT graph, routes
 planned on both graphs, MMD / MED (pixels, lower is better) and SR (see algt.metrics.planning).
+Limits (docs/reliability.md): --task full/planning refuse (exit 2, before any scoring) an
+annotation without finite 'pos' or undirected, and a graph of more than 50000 nodes on one tile.
+An undirected prediction is scored as the official evaluator does, with a warning (direction-
+blind metrics; Planning routes along its edges both ways). --json must not be an input.
 
 examples:
   algt evaluate ../shared/urbanlanegraph/example_submission_succ_lgp_eval.pickle \\
@@ -54,8 +58,10 @@ def run(args) -> int:
 
     if args.workers < 1:
         raise ValueError("--workers must be >= 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     if args.json:
-        check_output_path(args.json)
+        check_output_path(args.json, inputs=[args.pred, args.gt])
     pred = load_benchmark_pickle(args.pred)
     gt = load_benchmark_pickle(args.gt)
     total = sum(len(s.get(args.split, {})) for s in gt.values())

@@ -25,6 +25,11 @@ resolution. The tile id (city_i_X_Y) comes from the image name (as 'algt synth -
 writes them) or --tile-id. With --oracle the GT successor graphs of --gt replace the model
 (the aggregation's upper bound); with --gt the Full-LGP metrics are printed.
 
+Limits (docs/reliability.md): IMAGE at most 2^30 px (from its header, before decoding) and
+20000x20000 px once at 0.15 m/px; a truncated or corrupt image is an error. One run at a time
+per DIR (DIR/.algt.lock); DIR/map-state.pkl resumes only from the same image, checkpoint and GT
+bytes and the same settings. Outputs must not be inputs, directories or devices.
+
 examples:
   algt synth --task full data/full --tiles 1 --seed 0
   algt map data/full/austin_0_39178_3232-rgb.png --checkpoint runs/demo/train/checkpoint-last.pt \\
@@ -92,10 +97,10 @@ def run(args) -> int:
     if args.max_poses < 1 or args.batch_size < 1:
         raise ValueError("--max-poses and --batch-size must be >= 1")
     for name in ("seed_min_support", "leaf_min_support", "keep_min_support", "lane_min_prob"):
-        if not getattr(args, name) >= 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 0 (a fraction), got {getattr(args, name)}")
-    if args.merge_radius is not None and not args.merge_radius > 0:
-        raise ValueError(f"--merge-radius must be > 0 px, got {args.merge_radius}")
+        if not 0 <= getattr(args, name) <= 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be in [0, 1] (a fraction), got {getattr(args, name)}")
+    if args.merge_radius is not None and not 0 < args.merge_radius < float("inf"):
+        raise ValueError(f"--merge-radius must be > 0 px and finite, got {args.merge_radius}")
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)

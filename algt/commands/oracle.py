@@ -45,9 +45,17 @@ def run(args) -> int:
     from algt.graph.representation import Representation
     from algt.pipeline import oracle_submission
 
+    import math
+
     console = Console()
+    if args.points is not None and args.points < 2:  # as the config's model.points
+        raise ValueError(f"--points must be >= 2, got {args.points}")
+    if args.decode_points < 2:
+        raise ValueError(f"--decode-points must be >= 2, got {args.decode_points}")
+    if not 0 < args.d_max < math.inf:
+        raise ValueError(f"--d-max must be > 0 px and finite, got {args.d_max}")
     representation = Representation(args.representation, args.points)  # --points None: its default
-    check_output_path(args.out)
+    check_output_path(args.out, inputs=[args.gt])
     gt_all = load_benchmark_pickle(args.gt)
     out, stats = oracle_submission(gt_all, representation, args.d_max, args.decode_points, args.aggregation,
                                    progress=lambda items: track(items, description="oracle", console=console))

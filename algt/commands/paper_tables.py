@@ -27,6 +27,9 @@ examples:
 """
 
 
+MAX_STEPS_SCALE = 100.0  # a hundred times the method's schedule: beyond it, a typo
+
+
 def add_arguments(parser) -> None:
     import os
 
@@ -35,7 +38,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--dry-run", action="store_true", help="print the plan only")
     parser.add_argument("--configs", default=None, help="folder of the paper configs (default configs/paper)")
     parser.add_argument("--steps-scale", type=float, default=1.0,
-                        help="multiply every stage's steps (default 1: the method's schedule)")
+                        help="multiply every stage's steps (default 1: the method's schedule; in (0, 100])")
     parser.add_argument("--step-rate", type=float, default=None, metavar="STEPS_PER_S",
                         help="training steps/s per process, for the time estimate (e.g. from bench/gpu_check.sh)")
     parser.add_argument("--measure-steps", type=int, default=0, metavar="N",
@@ -61,8 +64,12 @@ def run(args) -> int:
         raise ValueError("--workers and --gpus must be at least 1, --measure-steps at least 0")
     if args.max_samples is not None and args.max_samples < 1:
         raise ValueError(f"--max-samples must be at least 1, got {args.max_samples}")
-    if args.step_rate is not None and args.step_rate <= 0:
-        raise ValueError(f"--step-rate must be positive, got {args.step_rate}")
+    import math
+
+    if args.step_rate is not None and not 0 < args.step_rate < math.inf:
+        raise ValueError(f"--step-rate must be a positive finite number of steps/s, got {args.step_rate}")
+    if not 0 < args.steps_scale <= MAX_STEPS_SCALE:
+        raise ValueError(f"--steps-scale must be in (0, {MAX_STEPS_SCALE:g}], got {args.steps_scale}")
     console = Console(width=220) if args.dry_run else Console()  # the plan is a wide table
     plan = build_plan(args.data, args.out, configs_dir=args.configs, overrides=args.overrides,
                       steps_scale=args.steps_scale, step_rate=args.step_rate, gpus=args.gpus, city=args.city)

@@ -23,7 +23,8 @@ examples:
 (<tile_id>-rgb.png, --size px square), its complete GT lane graph in city pixels
 (<tile_id>-graph.gpickle; tile id city_i_X_Y with the tile's offset X, Y), plus
 annotations_full_lgp.pickle for 'algt evaluate --task full' and tiles.json. Complete tiles are
-skipped, so a killed run resumes.
+skipped, so a killed run resumes; a tile whose PNG or graph is damaged (truncated) is written
+again. --size is capped at 10000 px (docs/reliability.md).
 """
 
 
@@ -34,7 +35,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--samples", type=int, default=1000, help="number of samples (default 1000)")
     parser.add_argument("--tiles", type=int, default=4, help="--task full: number of tiles (default 4)")
     parser.add_argument("--size", type=int, default=2304,
-                        help="--task full: world size in px (default 2304, the generator's world)")
+                        help="--task full: world size in px, 512 to 10000 (default 2304, the generator's world)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--split", choices=("train", "eval"), default="train")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
@@ -57,6 +58,8 @@ def run(args) -> int:
     console = Console()
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     if args.task == "full":
         from algt.data.synthetic.full import ANNOTATIONS_FILE, write_full_tiles
 

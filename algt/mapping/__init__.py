@@ -17,8 +17,10 @@ from typing import Callable
 import networkx as nx
 import numpy as np
 
-from algt.fileio import atomic_write, make_directory, remove_stale_temporaries
-from algt.mapping.drive import MapConfig, MapRun, ModelDriver, OracleDriver
+from algt.fileio import (atomic_write, check_output_path, directory_lock, file_fingerprint, make_directory,
+                         remove_stale_temporaries)
+from algt.graph import ROI_SIZE
+from algt.mapping.drive import MapConfig, MapRun, ModelDriver, OracleDriver, seed_poses
 from algt.mapping.geodata import write_geodata
 from algt.mapping.io import MODEL_GSD, load_aerial_image, write_full_lgp, write_overlay
 from algt.metrics.full import parse_tile_id
@@ -60,39 +62,69 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     """
     out_dir = Path(out_dir)
     image = load_aerial_image(image_path, gsd)  # a bad image fails before anything is written
-    make_directory(out_dir)
-    remove_stale_temporaries(out_dir)  # what a killed writer left
-    tile = tile or default_tile_id(image_path)
-    city, _, ox, oy = parse_tile_id(tile)
-    config = config or MapConfig()
-    ident = {"image": str(Path(image_path).resolve()), "size": list(image.rgb.shape[:2]), "tile": tile,
-             **(identity or {})}
-    t0 = time.perf_counter()
-    run = MapRun(image.rgb, driver, config, out_dir / OUTPUT_FILES["state"], ident)
-    config = run.config  # with the driver's defaults filled in
-    run.run(progress)
-    graph_img = run.graph.to_networkx()
-    graph_city = run.graph.to_networkx(offset=(ox, oy))
-    write_full_lgp(out_dir / OUTPUT_FILES["full_lgp"], graph_city, city, split, tile)
-    geodata = write_geodata(out_dir, graph_img, image)  # graph.gpkg, and graph.geojson when georeferenced
-    write_overlay(out_dir / OUTPUT_FILES["overlay"], image.rgb, graph_img, gt=gt_overlay)
-    summary = {
-        "image": str(image_path), "tile_id": tile, "city": city, "split": split,
-        "image_size_px": [int(image.source_size[0]), int(image.source_size[1])],
-        "model_size_px": [int(image.rgb.shape[1]), int(image.rgb.shape[0])],
-        "gsd_m_per_px": image.scale * MODEL_GSD, "georeferenced": image.transform is not None, "crs": image.crs,
-        "coordinate_frame": geodata["coordinate_frame"],
-        "seeding": config.seeding, "candidates_voted": run.voted, "seeds": len(run.seeds),
-        "lane_masks": bool(run.support is not None and run.support.has_lanes),  # the lane probability gated the run
-        "poses_driven": len(run.driven), "poses_left": len(run.queue) + len(run.candidates),
-        "complete": not run.queue and not run.candidates,
-        "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),
-        "drive_seconds": round(run.elapsed, 3), "seconds_this_call": round(time.perf_counter() - t0, 3),
-        "resumed": run.resumed, "config": {k: v for k, v in vars(config).items()}, **(identity or {}),
-        "outputs": {**{k: v for k, v in OUTPUT_FILES.items() if k != "state"}, **geodata["files"]},
-    }
-    atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
-    return summary
+    _check_before_work(image_path, image, out_dir, config or MapConfig(), identity or {}, gt_overlay)
+    with directory_lock(out_dir):  # a second run into out_dir is refused until this one ends
+        make_directory(out_dir)
+        remove_stale_temporaries(out_dir)  # what a killed writer left
+        tile = tile or default_tile_id(image_path)
+        city, _, ox, oy = parse_tile_id(tile)
+        config = config or MapConfig()
+        ident = {"image": str(Path(image_path).resolve()), "size": list(image.rgb.shape[:2]), "tile": tile,
+                 **(identity or {}), **_fingerprints(image_path, identity or {})}
+        t0 = time.perf_counter()
+        run = MapRun(image.rgb, driver, config, out_dir / OUTPUT_FILES["state"], ident)
+        config = run.config  # with the driver's defaults filled in
+        run.run(progress)
+        graph_img = run.graph.to_networkx()
+        graph_city = run.graph.to_networkx(offset=(ox, oy))
+        write_full_lgp(out_dir / OUTPUT_FILES["full_lgp"], graph_city, city, split, tile)
+        geodata = write_geodata(out_dir, graph_img, image)  # graph.gpkg, and graph.geojson when georeferenced
+        write_overlay(out_dir / OUTPUT_FILES["overlay"], image.rgb, graph_img, gt=gt_overlay)
+        summary = {
+            "image": str(image_path), "tile_id": tile, "city": city, "split": split,
+            "image_size_px": [int(image.source_size[0]), int(image.source_size[1])],
+            "model_size_px": [int(image.rgb.shape[1]), int(image.rgb.shape[0])],
+            "gsd_m_per_px": image.scale * MODEL_GSD, "georeferenced": image.transform is not None, "crs": image.crs,
+            "coordinate_frame": geodata["coordinate_frame"],
+            "seeding": config.seeding, "candidates_voted": run.voted, "seeds": len(run.seeds),
+            "lane_masks": bool(run.support is not None and run.support.has_lanes),  # the lane probability gated the run
+            "poses_driven": len(run.driven), "poses_left": len(run.queue) + len(run.candidates),
+            "complete": not run.queue and not run.candidates,
+            "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),
+            "drive_seconds": round(run.elapsed, 3), "seconds_this_call": round(time.perf_counter() - t0, 3),
+            "resumed": run.resumed, "config": {k: v for k, v in vars(config).items()}, **(identity or {}),
+            "outputs": {**{k: v for k, v in OUTPUT_FILES.items() if k != "state"}, **geodata["files"]},
+        }
+        atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
+        return summary
+
+
+def _fingerprints(image_path, identity: dict) -> dict:
+    """The content of the image and of the files named in ``identity`` (checkpoint, GT): a state
+    resumes only from the same bytes, not merely the same paths."""
+    files = {"image": image_path, **{k: identity[k] for k in ("checkpoint", "gt") if identity.get(k)}}
+    return {f"{k}_content": file_fingerprint(v) for k, v in files.items()}
+
+
+def _check_before_work(image_path, image, out_dir: Path, config: MapConfig, identity: dict,
+                       gt_overlay: nx.DiGraph | None) -> None:
+    """What would fail or come out empty only after the work: an image too small for one seed
+    pose, a GT (image px) with no node inside the image, an output path that is a directory,
+    a device or one of the inputs."""
+    h, w = image.rgb.shape[:2]
+    if min(w, h) < ROI_SIZE or not seed_poses(w, h, config.seed_spacing, config.seed_headings, config.margin):
+        need = max(ROI_SIZE, 2 * config.margin + config.seed_spacing / 2)  # one ROI; the first grid pose
+        raise ValueError(f"{image_path}: {w}x{h} px at {MODEL_GSD} m/px is too small to map: it needs at least "
+                         f"{need:g} px on each side (one {ROI_SIZE} px ROI, the area one prediction covers, "
+                         "and a seed pose)")
+    if gt_overlay is not None and gt_overlay.number_of_nodes():
+        xy = np.array([p[:2] for _, p in gt_overlay.nodes(data="pos")], dtype=np.float64)
+        if not ((xy >= 0) & (xy < [w, h])).all(axis=1).any():
+            raise ValueError(f"{identity.get('gt', 'the GT')}: none of its {len(xy)} nodes lies inside the "
+                             f"{w}x{h} px image of this tile: a wrong tile id (--tile-id) or GT file?")
+    inputs = [image_path, identity.get("checkpoint"), identity.get("gt")]
+    for name in OUTPUT_FILES.values():
+        check_output_path(out_dir / name, inputs)
 
 
 def map_array(rgb: np.ndarray, driver, config: MapConfig | None = None,
@@ -116,5 +148,7 @@ def gt_in_image_pixels(graph: nx.DiGraph, tile: str) -> nx.DiGraph:
     out = nx.DiGraph()
     for n, pos in graph.nodes(data="pos"):
         out.add_node(n, pos=np.asarray(pos[:2], dtype=np.float64) - [x, y])
-    out.add_edges_from(graph.edges)
+    if not graph.is_directed():
+        raise ValueError(f"the GT graph of tile {tile} is undirected: lane graphs are directed (a DiGraph)")
+    out.add_edges_from(graph.edges())  # (u, v) pairs, of a MultiDiGraph too
     return out

@@ -98,11 +98,13 @@ class MapConfig:
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
             raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
-        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "seed_nms_radius", "lane_min_prob"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.merge_radius is not None and not self.merge_radius > 0:
-            raise ValueError(f"merge_radius must be > 0 px, got {self.merge_radius}")
+        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "lane_min_prob"):  # fractions
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1] (a fraction), got {getattr(self, name)}")
+        if not 0 <= self.seed_nms_radius < math.inf:
+            raise ValueError(f"seed_nms_radius must be >= 0 px and finite, got {self.seed_nms_radius}")
+        if self.merge_radius is not None and not 0 < self.merge_radius < math.inf:
+            raise ValueError(f"merge_radius must be > 0 px and finite, got {self.merge_radius}")
 
 
 class Driver(Protocol):
@@ -241,7 +243,13 @@ class MapRun:
         self.resumed = False
         self._driven_grid: dict[tuple[int, int], list[int]] = {}
         if self.state_path is not None and Path(self.state_path).is_file():
-            self._load()
+            try:
+                self._load()
+            except (KeyError, TypeError, AttributeError, IndexError, ValueError) as exc:  # a damaged state
+                if isinstance(exc, ValueError) and str(self.state_path) in str(exc):
+                    raise
+                raise ValueError(f"{self.state_path}: a damaged map state ({type(exc).__name__}: {exc}); "
+                                 "delete it to start afresh") from None
 
     # ------------------------------------------------------------------ state
     def _state(self) -> dict:

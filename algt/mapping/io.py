@@ -3,6 +3,7 @@ geodata: :mod:`algt.mapping.geodata`)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from dataclasses import dataclass
@@ -15,10 +16,73 @@ import numpy as np
 from algt.fileio import atomic_write, png_bytes
 from algt.graph.io import save_benchmark_pickle
 
-__all__ = ["AerialImage", "load_aerial_image", "write_overlay", "write_full_lgp", "MODEL_GSD"]
+__all__ = ["AerialImage", "load_aerial_image", "image_size", "read_rgb_image", "write_overlay", "write_full_lgp",
+           "MODEL_GSD", "MAX_SOURCE_PIXELS", "MAX_MODEL_PIXELS"]
 
 MODEL_GSD = 0.15  # metres per pixel of the model (and of the benchmark's graphs)
 _GEOTIFF = (".tif", ".tiff")
+#: The largest image read (pixels, width x height, from its header before any decoding: 2^30,
+#: OpenCV's own default, 3.2 GB of RGB) ...
+MAX_SOURCE_PIXELS = 2 ** 30
+#: ... and the largest image mapped once resampled to 0.15 m/px (20000 x 20000 px, 3 x 3 km,
+#: 1.2 GB of RGB), checked before resampling (docs/reliability.md).
+MAX_MODEL_PIXELS = 20000 * 20000
+
+
+def _check_pixels(path: Path, width: int, height: int, limit: int, what: str) -> None:
+    if width * height > limit:
+        raise ValueError(f"{path}: {what} {width}x{height} px ({width * height / 1e6:.0f} Mpx), more than "
+                         f"algt takes ({limit / 1e6:.0f} Mpx): crop or downsample it first")
+
+
+@contextlib.contextmanager
+def _open_image(path: Path):
+    """Pillow's lazy ``Image.open`` (header only) with :data:`MAX_SOURCE_PIXELS` checked; every
+    failure, to the end of the block, a ValueError naming the file."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: image not found")
+    limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # our own cap instead, below
+    try:
+        with Image.open(path) as im:
+            _check_pixels(path, im.width, im.height, MAX_SOURCE_PIXELS, "the image is")
+            yield im
+    except UnidentifiedImageError:
+        raise ValueError(f"{path}: not a readable image (PNG, JPEG or TIFF)") from None
+    except (OSError, SyntaxError, EOFError) as exc:  # truncated, broken stream, bad CRC
+        raise ValueError(f"{path}: damaged image ({' '.join(str(exc).split())})") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
+
+
+def image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """``(width, height)`` of a PNG/JPEG from its header (nothing decoded), at most
+    :data:`MAX_SOURCE_PIXELS`; ValueError naming the file otherwise."""
+    with _open_image(Path(path)) as im:
+        return im.width, im.height
+
+
+def read_rgb_image(path: str | os.PathLike) -> np.ndarray:
+    """A PNG/JPEG/... file (read with Pillow) -> ``(H, W, 3)`` uint8 RGB (an alpha channel is dropped).
+
+    The size in the header is checked against :data:`MAX_SOURCE_PIXELS` before decoding, and
+    the whole file is decoded: a truncated or corrupt file is an error, not grey rows.
+
+    Raises:
+        FileNotFoundError: no such file. ValueError (naming the file): not a readable image, a
+        damaged one, too large, not 8-bit RGB.
+    """
+    path = Path(path)
+    with _open_image(path) as im:
+        raw_modes = [tile[3] for tile in getattr(im, "tile", None) or [] if len(tile) > 3]
+        if im.mode in ("I;16", "I;16B", "I", "F") or any(";16" in str(m) for m in raw_modes):
+            raise ValueError(f"{path}: expected 8-bit colour, got 16 bits or more per channel")
+        if im.mode in ("1", "L", "LA", "La"):  # grey (with alpha)
+            raise ValueError(f"{path}: expected an RGB image with 3 channels, got 1")
+        im.load()  # decodes all of it: truncated and corrupt data raise here
+        rgb = np.asarray(im.convert("RGB") if im.mode != "RGB" else im)
+    return np.ascontiguousarray(rgb)
 
 
 @dataclass
@@ -60,6 +124,7 @@ def _read_geotiff(path: Path, gsd: float | None):
             with rasterio.open(path) as src:
                 if src.count < 3:
                     raise ValueError(f"{path}: expected an RGB image with 3 bands, got {src.count}")
+                _check_pixels(path, src.width, src.height, MAX_SOURCE_PIXELS, "the image is")
                 rgb = np.moveaxis(src.read([1, 2, 3]), 0, -1)
                 t, crs = src.transform, src.crs
     except RasterioIOError as exc:
@@ -89,8 +154,10 @@ def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> Aeri
     (``gsd`` overrides the resolution); a TIFF without a georeference is plain pixels.
 
     Raises:
-        FileNotFoundError: no such file. ValueError: not a readable 8-bit RGB image, bad gsd, a
-        GeoTIFF that is rotated, has non-square pixels or degrees without ``gsd``.
+        FileNotFoundError: no such file. ValueError: not a readable 8-bit RGB image, a damaged
+        one, bad gsd, an image larger than :data:`MAX_SOURCE_PIXELS` or, resampled, than
+        :data:`MAX_MODEL_PIXELS`, a GeoTIFF that is rotated, has non-square pixels or degrees
+        without ``gsd``.
     """
     path = Path(path)
     if not path.is_file():
@@ -99,13 +166,7 @@ def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> Aeri
     if path.suffix.lower() in _GEOTIFF:
         rgb, transform, crs, gsd = _read_geotiff(path, gsd)
     else:
-        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if raw is None:
-            raise ValueError(f"{path}: not a readable image (PNG, JPEG or TIFF)")
-        if raw.ndim != 3 or raw.shape[2] not in (3, 4):
-            channels = 1 if raw.ndim == 2 else raw.shape[2]
-            raise ValueError(f"{path}: expected an RGB image with 3 channels, got {channels}")
-        rgb = cv2.cvtColor(raw[..., :3], cv2.COLOR_BGR2RGB)
+        rgb = read_rgb_image(path)
     if rgb.dtype != np.uint8:
         raise ValueError(f"{path}: expected 8-bit colour, got {rgb.dtype}")
     gsd = MODEL_GSD if gsd is None else float(gsd)
@@ -113,8 +174,9 @@ def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> Aeri
         raise ValueError(f"--gsd must be a positive number of metres per pixel, got {gsd}")
     h, w = rgb.shape[:2]
     scale = gsd / MODEL_GSD
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    _check_pixels(path, *size, MAX_MODEL_PIXELS, f"at {MODEL_GSD} m/px (from {gsd:g} m/px) the image is")
     if abs(scale - 1.0) > 1e-9:
-        size = (max(1, round(w * scale)), max(1, round(h * scale)))
         interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
         rgb = cv2.resize(rgb, size, interpolation=interpolation)
     return AerialImage(np.ascontiguousarray(rgb), scale, (w, h), transform, crs)

@@ -7,12 +7,13 @@ import multiprocessing
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
+import networkx as nx
 import numpy as np
 
 from ._arrays import GraphArrays, graph_arrays
 from .core import METRIC_NAMES, degenerate_reason, evaluate_arrays
 from .apls import TooManyOrders, apls_values, order_sensitive
-from .full import FULL_METRIC_NAMES, evaluate_full_arrays, prepare_full_lgp
+from .full import FULL_METRIC_NAMES, MAX_TILE_NODES, evaluate_full_arrays, prepare_full_lgp
 from .planning import PLANNING_METRIC_NAMES, planning_metrics, tile_rng
 from .pooling import nan_counts, pool_cities, pool_samples
 
@@ -75,6 +76,9 @@ def _prepare(gt_graph, pred_graph, where: str, task: str):
         gt = gt_graph if isinstance(gt_graph, GraphArrays) else graph_arrays(gt_graph, f"annotation {where}")
     except ValueError as exc:
         return None, {m: float("nan") for m in names}, f"invalid ground truth: {exc}"
+    if task == "planning" and isinstance(pred_graph, nx.Graph) and not pred_graph.is_directed():
+        # as the official evaluator, whose nx.shortest_path on an undirected graph goes both ways
+        pred_graph = nx.DiGraph(pred_graph)  # each edge in both directions
     try:
         pred = pred_graph if isinstance(pred_graph, GraphArrays) else \
             graph_arrays(pred_graph, f"prediction {where}")
@@ -157,6 +161,7 @@ def _score_arrays(job):
 def _check_ids(gt_results: Mapping, pred_results: Mapping, split: str, result: SubmissionResult) -> None:
     """Fill ``extra``, ``empty_gt`` and ``warnings``: what the scores alone would hide."""
     non_str = {"annotation": 0, "prediction": 0}
+    undirected = {}
     for city, splits in gt_results.items():
         annotated = splits[split]
         predicted = pred_results.get(city, {}).get(split, {})
@@ -168,16 +173,47 @@ def _check_ids(gt_results: Mapping, pred_results: Mapping, split: str, result: S
             result.empty_gt[city] = empty
         non_str["annotation"] += sum(not isinstance(sid, str) for sid in annotated)
         non_str["prediction"] += sum(not isinstance(sid, str) for sid in predicted)
+        ids = [sid for sid, g in predicted.items() if sid in annotated and isinstance(g, nx.Graph)
+               and not g.is_directed()]
+        if ids:
+            undirected[city] = ids
     for city, ids in result.extra.items():
         result.warnings.append(f"{len(ids)} prediction(s) of {city} have no annotation and are ignored "
                                f"(e.g. {ids[0]!r})")
     for city, ids in result.empty_gt.items():
         result.warnings.append(f"{len(ids)} annotation(s) of {city} are empty graphs (e.g. {ids[0]!r}): "
                                "scored as the official evaluator does, but they measure nothing")
+    for city, ids in undirected.items():
+        result.warnings.append(f"{len(ids)} prediction(s) of {city} are undirected graphs (e.g. {ids[0]!r}), the "
+                               "benchmark's format is DiGraph: scored as the official evaluator does (the "
+                               "successor and Full-LGP metrics ignore direction, Planning routes along every "
+                               "edge both ways)")
     for side, n in non_str.items():
         if n:
             result.warnings.append(f"{n} {side} sample id(s) are not strings (the benchmark's ids are str; "
                                    "an int id never matches a str one)")
+
+
+def _check_whole_tiles(gt_results: Mapping, pred_results: Mapping, split: str) -> None:
+    """The whole-tile tasks refuse, before any scoring, an annotation that cannot be scored (no
+    or non-finite ``pos``, undirected: the reference of every metric) and a graph of more than
+    :data:`~algt.metrics.full.MAX_TILE_NODES` nodes (the bound on one call's time and memory)."""
+    def check_size(graph, where):
+        n = graph.number_of_nodes() if isinstance(graph, nx.Graph) else 0
+        if n > MAX_TILE_NODES:
+            raise ValueError(f"{where}: {n} nodes, more than algt scores on one tile ({MAX_TILE_NODES}; "
+                             "docs/reliability.md)")
+
+    for city, splits in gt_results.items():
+        for sample_id, graph in splits[split].items():
+            where = f"annotation {city}/{split}/{sample_id}"
+            check_size(graph, where)
+            graph_arrays(graph, where)  # ValueError naming the node: no pos, NaN, beyond 2^31
+            if not graph.is_directed():
+                raise ValueError(f"{where}: undirected graph: lane graph annotations are directed (DiGraph)")
+    for city, splits in pred_results.items():
+        for sample_id, graph in splits.get(split, {}).items():
+            check_size(graph, f"prediction {city}/{split}/{sample_id}")
 
 
 def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str = "eval",
@@ -203,12 +239,14 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
     ids that are not strings are reported in ``warnings``.
     A sample without prediction scores 0 everywhere (``missing``). A prediction that is not a
     usable graph (no ``pos``, NaN coordinates, not a graph) scores 0 and an unusable GT sample
-    NaN; both are listed under ``failures`` with the reason, as are degenerate predictions
-    (empty, no edges) that the official semantics score 0.
+    NaN (the successor task; the whole-tile tasks refuse it); both are listed under ``failures``
+    with the reason, as are degenerate predictions (empty, no edges) that the official semantics
+    score 0. An undirected prediction is scored as the official evaluator does and warned about.
 
     Raises:
         ValueError: unknown split or task, prediction cities/splits the annotations do not have,
-            or (Full-LGP) a sample id that is not a tile id.
+            or (Full-LGP, Planning) a sample id that is not a tile id, an annotation that cannot
+            be scored or a graph too large (:func:`_check_whole_tiles`).
     """
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}: expected one of {sorted(TASKS)}")
@@ -235,6 +273,8 @@ def evaluate_submission(gt_results: Mapping, pred_results: Mapping, split: str =
         if split not in splits:
             raise ValueError(f"prediction has no split {split!r} for city {city!r} "
                              f"(available: {sorted(splits)})")
+    if task in ("full", "planning"):
+        _check_whole_tiles(gt_results, pred_results, split)
 
     result = SubmissionResult()
     _check_ids(gt_results, pred_results, split, result)

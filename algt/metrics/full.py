@@ -18,13 +18,16 @@ from scipy.spatial import cKDTree
 from ._arrays import GraphArrays
 from .core import METRIC_NAMES, evaluate_arrays
 
-__all__ = ["FULL_METRIC_NAMES", "FULL_AREA_SIZE", "FILTER_DISTANCE", "parse_tile_id", "tile_id",
+__all__ = ["FULL_METRIC_NAMES", "FULL_AREA_SIZE", "FILTER_DISTANCE", "MAX_TILE_NODES", "parse_tile_id", "tile_id",
            "prepare_full_lgp", "evaluate_full_arrays"]
 
 #: The Full-LGP metrics: the successor ones without SDA.
 FULL_METRIC_NAMES = tuple(m for m in METRIC_NAMES if not m.startswith("sda"))
 FULL_AREA_SIZE = (5000, 5000)  # pixels (rows, cols)
 FILTER_DISTANCE = 50.0  # pixels: predicted nodes at least this far from every GT node are removed
+#: The most nodes one graph of a whole tile may have (GT or prediction, before the filter):
+#: bounds the time and memory of one tile's scoring (docs/reliability.md).
+MAX_TILE_NODES = 50000
 
 _TILE_ID = re.compile(r"^(?P<city>[A-Za-z]+)_(?P<index>\d+)_(?P<x>-?\d+)_(?P<y>-?\d+)$")
 

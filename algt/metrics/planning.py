@@ -35,6 +35,10 @@ An unusable prediction (missing, empty, without connections, invalid such as a n
 gets the official penalty MMD = MED = 5000 px and SR is 0 (``algt.metrics.evaluate``; the
 official code itself raises on an empty prediction). It never scores MMD = MED = 0, which would
 read as perfect routes; NaN is kept for tiles whose GT graph allows no walk.
+
+An undirected prediction (``networkx.Graph``, not the benchmark's DiGraph) is routed as the
+official code routes it: its ``nx.shortest_path`` on an undirected graph goes along every edge
+both ways, so ``algt.metrics.evaluate`` gives it each edge in both directions, with a warning.
 """
 
 from __future__ import annotations

@@ -239,7 +239,7 @@ def _run(argv):
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_bad_input(case, inputs, tmp_path, monkeypatch, capsys):
+def test_bad_input(case, inputs, tmp_path, monkeypatch, capfd):
     template, fragment, absent, fault = CASES[case]
 
     def fill(text):
@@ -251,19 +251,17 @@ def test_bad_input(case, inputs, tmp_path, monkeypatch, capsys):
     argv = [fill(a) for a in shlex.split(template)]
     before = sorted(p.name for p in tmp_path.iterdir())
     _inject(monkeypatch, fault)
+    capfd.readouterr()
     rc = _run(argv)
-    err = capsys.readouterr().err.strip()
+    err = capfd.readouterr().err.strip()  # the file descriptor: a C library's own line shows here too
     assert rc == 2, f"{case}: exit code {rc}, stderr: {err}"
     lines = err.splitlines()
-    # the message is one line, the last; a fault after the work may follow a progress bar
-    assert [line for line in lines if "error:" in line] == lines[-1:], f"{case}:\n{err}"
-    assert len(lines) == 1 or fault, f"{case}: not one line:\n{err}"
-    err = lines[-1]
+    assert len(lines) == 1 and "Traceback" not in err, f"{case}: all of stderr is not one line:\n{err}"
+    err = lines[0]
     command = argv[0] if argv[0] in ("oracle", "evaluate", "synth", "prepare", "train", "predict", "demo",
                                      "ablate", "map") else ""
     assert err.startswith(f"algt {command}: error: " if command else "algt: error: "), err
     assert fill(fragment) in err, f"{case}: {fill(fragment)!r} not in {err!r}"
-    assert "Traceback" not in err
     for pattern in absent:
         assert not list(tmp_path.glob(pattern)), f"{case}: {pattern} was left behind"
     assert not [p for p in tmp_path.rglob("*.tmp")], f"{case}: a temporary file was left behind"

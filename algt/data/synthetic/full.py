@@ -12,7 +12,9 @@ Each tile is one world (:func:`algt.data.synthetic.world.build_world`, ``size`` 
   ``algt evaluate --task full``;
 * ``tiles.json``: per tile its id, city, offset, image file and size.
 
-The same seed gives the same files; tiles already complete are skipped (a killed run resumes).
+The same seed gives the same files; tiles already complete are skipped (a killed run resumes):
+complete means the image's PNG chunks are whole (CRCs to the end of the file) at the tile's size
+and the graph pickle reads, so a damaged or truncated file is written again.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ ANNOTATIONS_FILE = "annotations_full_lgp.pickle"
 MANIFEST_FILE = "tiles.json"
 _FULL_SPLIT = 2  # seed stream of the Full-LGP tiles (0, 1: the successor train / eval splits)
 _CITY_EXTENT = 40000  # offsets are drawn in [0, 40000) city pixels
+#: The largest tile written (px square): the benchmark's 5000 px tiles and twice that; the world
+#: generator's memory grows with the area (docs/reliability.md).
+MAX_TILE_SIZE = 10000
 
 
 @dataclass
@@ -76,11 +81,29 @@ def full_tile(seed: int, index: int, size: int = WORLD_SIZE_PX) -> FullTile:
     return FullTile(entry["tile_id"], entry["city"], (entry["x"], entry["y"]), rgb, graph)
 
 
+def _complete(image_path: Path, graph_path: Path, size: int) -> bool:
+    """A tile written before (resume): the image decodes whole at ``size`` px and the graph reads;
+    a damaged or truncated file makes the tile be written again."""
+    from PIL import Image
+
+    if not (image_path.is_file() and graph_path.is_file()):
+        return False
+    try:
+        with Image.open(image_path) as im:
+            if im.size != (size, size):
+                return False
+            im.verify()  # every chunk's CRC, to the end of the file (no decoding)
+        load_graph_pickle(graph_path)
+    except Exception:  # noqa: BLE001 -- any damage: rewrite it
+        return False
+    return True
+
+
 def _write_tile(job: tuple[Path, int, int, int]) -> str:
     out_dir, seed, index, size = job
     entry = _tile_entry(seed, index, size)
     graph_path = out_dir / f"{entry['tile_id']}-graph.gpickle"
-    if graph_path.exists() and (out_dir / entry["image"]).exists():
+    if _complete(out_dir / entry["image"], graph_path, size):
         return entry["tile_id"]
     tile = full_tile(seed, index, size)
     atomic_write(out_dir / entry["image"], png_bytes(tile.rgb, out_dir / entry["image"]))
@@ -93,8 +116,9 @@ def write_full_tiles(out_dir: str | os.PathLike, tiles: int, seed: int, size: in
     """Write ``tiles`` tiles, ``annotations_full_lgp.pickle`` and ``tiles.json`` to ``out_dir``."""
     if tiles < 1:
         raise ValueError(f"--tiles must be >= 1, got {tiles}")
-    if size < 512:
-        raise ValueError(f"tile size must be >= 512 px (the model's context crop), got {size}")
+    if not 512 <= size <= MAX_TILE_SIZE:
+        raise ValueError(f"--size must be in [512, {MAX_TILE_SIZE}] px (the model's context crop to twice the "
+                         f"benchmark's 5000 px tile), got {size}")
     out_dir = Path(out_dir)
     make_directory(out_dir)
     remove_stale_temporaries(out_dir)  # what a killed writer left

@@ -18,11 +18,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from algt.mapping.io import MODEL_GSD, AerialImage, load_aerial_image
+from algt.mapping.io import MODEL_GSD, AerialImage, image_size, load_aerial_image
 
 __all__ = ["WindowedImage", "open_windowed", "model_size"]
 
 _RASTERIO_SUFFIXES = (".tif", ".tiff", ".vrt", ".jp2", ".img")
+#: GDAL's block cache (MB). Its default, 5 % of the RAM, fills with every block read and so grows
+#: with the image; one tile row of blocks is all a windowed read reuses.
+GDAL_CACHE_MB = 64
 
 
 def _checked_gsd(gsd: float | None, path: Path) -> float:
@@ -66,17 +69,19 @@ class WindowedImage:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: image not found")
-        self._src = self._array = None
+        self._src = self._array = self._env = None
         transform = crs = None
         if self.path.suffix.lower() in _RASTERIO_SUFFIXES:
             import rasterio
             from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
+            self._env = rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB).__enter__()
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", NotGeoreferencedWarning)
                     self._src = rasterio.open(self.path)
             except RasterioIOError as exc:
+                self.close()
                 raise ValueError(f"{self.path}: not a readable image (PNG, JPEG or TIFF): {exc}") from exc
             if self._src.count < 3:
                 raise ValueError(f"{self.path}: expected an RGB image with 3 bands, got {self._src.count}")
@@ -134,6 +139,9 @@ class WindowedImage:
         if self._src is not None:
             self._src.close()
             self._src = None
+        if self._env is not None:
+            self._env.__exit__(None, None, None)
+            self._env = None
 
     def __enter__(self):
         return self
@@ -156,12 +164,6 @@ def model_size(path: str | os.PathLike, gsd: float | None = None) -> tuple[int, 
     if path.suffix.lower() in _RASTERIO_SUFFIXES:
         with WindowedImage(path, gsd) as image:
             return image.width, image.height
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as im:
-            w, h = im.size
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ValueError(f"{path}: not a readable image (PNG, JPEG or TIFF): {exc}") from None
+    w, h = image_size(path)  # the header, capped at MAX_SOURCE_PIXELS
     scale = _checked_gsd(gsd, path) / MODEL_GSD
     return (w, h) if abs(scale - 1) <= 1e-9 else (max(1, round(w * scale)), max(1, round(h * scale)))
