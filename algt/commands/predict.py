@@ -25,7 +25,8 @@ A model file ending in .onnx (written by 'algt export') runs with onnxruntime on
 examples:
   algt predict runs/demo/train/checkpoint-last.pt runs/demo/data/eval --out submission.pickle --viz viz/
   algt evaluate submission.pickle runs/demo/data/eval/annotations.pickle
-  algt predict runs/demo/train/checkpoint-last.pt --image crop.png --out graph.json --viz crop-pred.png
+  algt predict runs/demo/train/checkpoint-last.pt --image runs/demo/data/eval/detroit_1_100000_000-rgb.png \\
+      --out graph.json --viz crop-pred.png
   algt predict ckpt.pt --image area.tif --pose 1200 860 45 --out graph.json
   algt predict ckpt.pt --images 'photos/*.png' --poses poses.csv --out runs/photos --viz runs/photos/viz
   algt predict model.onnx --images crops/ --out runs/crops
