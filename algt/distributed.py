@@ -11,6 +11,8 @@ import os
 import torch
 import torch.distributed as dist
 
+from algt.device import select_device
+
 __all__ = ["init_distributed", "is_distributed", "rank", "world_size", "is_main_process",
            "barrier", "all_reduce_mean", "all_gather_object", "broadcast_buffers", "cleanup", "usable_cores",
            "default_threads"]
@@ -32,18 +34,15 @@ def default_threads() -> int:
 
 
 def init_distributed(device: str = "auto") -> torch.device:
-    """Join the process group when launched by torchrun; return this process's device."""
-    use_cuda = torch.cuda.is_available() if device == "auto" else device == "cuda"
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("train.device=cuda but no CUDA device is available")
+    """Join the process group when launched by torchrun; return this process's device
+    (:func:`algt.device.select_device` of ``device``: the GPU of its local rank, or the CPU)."""
+    chosen = select_device(device, int(os.environ.get("LOCAL_RANK", 0)))
+    use_cuda = chosen.type == "cuda"
     if "WORLD_SIZE" in os.environ and int(os.environ["WORLD_SIZE"]) > 1 and not dist.is_initialized():
-        local_rank = int(os.environ.get("LOCAL_RANK", 0))
         if use_cuda:
-            torch.cuda.set_device(local_rank)
+            torch.cuda.set_device(chosen)
         dist.init_process_group(backend="nccl" if use_cuda else "gloo")
-    if use_cuda:
-        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-    return torch.device("cpu")
+    return chosen
 
 
 def is_distributed() -> bool:

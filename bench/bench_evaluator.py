@@ -18,6 +18,8 @@ import os
 import time
 from pathlib import Path
 
+from benchlib import best_time
+
 REFERENCE_MS = 85.8
 GROUPS = ("geo_topo", "apls", "iou", "sda")
 
@@ -61,11 +63,7 @@ def main() -> int:
     print("evaluate_submission (conversion included), wall:")
     base = None
     for w in args.workers:
-        dt = float("inf")
-        for _ in range(max(1, args.repeat)):
-            t0 = time.perf_counter()
-            evaluate_submission(gt, pred, workers=w)
-            dt = min(dt, time.perf_counter() - t0)
+        dt = best_time(lambda: evaluate_submission(gt, pred, workers=w), repeats=args.repeat)
         base = base or dt * w
         print(f"  --workers {w}: {dt:6.2f} s  {1000 * dt / n:6.2f} ms/sample  "
               f"efficiency {base / (dt * w):.0%}")

@@ -35,6 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from algt.data.synthetic.world import build_world  # noqa: E402
+from benchlib import best_time  # noqa: E402
 from algt.fileio import atomic_write  # noqa: E402
 from algt.graph.io import graph_from_json  # noqa: E402
 from algt.metrics._arrays import GraphArrays, graph_arrays  # noqa: E402
@@ -97,15 +98,6 @@ def synthetic_tile(num_nodes: int, seed: int = 0) -> tuple[GraphArrays, GraphArr
     return gt, pred
 
 
-def timed(fn, *args, repeats: int = 1) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(*args)
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--golden", default=str(REPO.parent / "shared" / "golden" / "full_public.json"))
@@ -139,8 +131,8 @@ def main() -> None:
         t0 = time.perf_counter()
         evaluate_arrays(gt, pred, area_size=FULL_AREA_SIZE, timings=timings)
         total = time.perf_counter() - t0
-        t_new = timed(apls, gt, pred)
-        t_old = timed(baseline, gt, pred) if baseline is not None else float("nan")
+        t_new = best_time(apls, gt, pred)
+        t_old = best_time(baseline, gt, pred) if baseline is not None else float("nan")
         total_new += t_new
         total_old += t_old
         print(f"{name:28s} {gt.num_nodes:5d}/{pred.num_nodes:5d} {1e3 * timings['geo_topo']:9.1f} "

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from benchlib import roc_auc
 
 
 def main() -> None:
@@ -80,9 +81,8 @@ def main() -> None:
     unmatched = np.concatenate([np.delete(r["scores"], r["matched"]) for r in records])
     print(f"{len(records)} samples, {len(matched)} GT paths, {len(matched) + len(unmatched)} queries")
     print(f"existence: matched queries mean {matched.mean():.3f}, unmatched {unmatched.mean():.3f}")
-    labels = np.concatenate([np.ones_like(matched), np.zeros_like(unmatched)])
-    ranks = np.argsort(np.argsort(np.concatenate([matched, unmatched])))
-    auc = (ranks[labels == 1].sum() - len(matched) * (len(matched) - 1) / 2) / max(len(matched) * len(unmatched), 1)
+    labels = np.concatenate([np.ones(len(matched), bool), np.zeros(len(unmatched), bool)])
+    auc = roc_auc(labels, np.concatenate([matched, unmatched]))
     print(f"score separation: ROC AUC matched vs unmatched {auc:.3f}")
     print(f"matched control points: mean error {np.concatenate([r['error'] for r in records]).mean():.2f} px")
 

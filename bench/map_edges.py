@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from algt.graph import wrap_angle  # noqa: E402
 from algt.graph.io import safe_load_pickle  # noqa: E402
 from algt.mapping import gt_in_image_pixels  # noqa: E402
 from algt.mapping.graph import GlobalGraph  # noqa: E402
@@ -34,7 +35,7 @@ def near_lane(tree: cKDTree, lane_heading: np.ndarray, xy: np.ndarray, heading: 
     out = np.zeros(len(xy), dtype=bool)
     for i, found in enumerate(tree.query_ball_point(xy, radius)):
         if found:
-            diff = (lane_heading[found] - heading[i] + math.pi) % (2 * math.pi) - math.pi
+            diff = wrap_angle(lane_heading[found] - heading[i])
             out[i] = bool(np.any(np.abs(diff) < max_angle))
     return out
 

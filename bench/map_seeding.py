@@ -26,12 +26,12 @@ import networkx as nx
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
-from scipy.stats import rankdata
+from benchlib import roc_auc
 
 from algt.data.extract import array_reader, ego_affine, warp_window
 from algt.data.view import view_extent
 from algt.engine import predict_batch
-from algt.graph import CONTEXT_SIZE
+from algt.graph import CONTEXT_SIZE, wrap_angle
 from algt.inference import load_predictor
 from algt.mapping import gt_in_image_pixels
 from algt.mapping.drive import _roi_affine, seed_poses
@@ -40,14 +40,6 @@ from algt.mapping.io import load_aerial_image
 from algt.mapping.support import LaneSupport
 
 EGO = np.array([128.0, 255.0])  # ROI px
-
-
-def roc_auc(label: np.ndarray, score: np.ndarray) -> float:
-    """Mann-Whitney ROC AUC (ties count half)."""
-    label = np.asarray(label, bool)
-    ranks = rankdata(score)
-    n1, n0 = label.sum(), (~label).sum()
-    return float((ranks[label].sum() - n1 * (n1 + 1) / 2) / (n1 * n0)) if n1 and n0 else float("nan")
 
 
 class LaneIndex:
@@ -62,7 +54,7 @@ class LaneIndex:
         out = np.full(len(xy), cap)
         for i in range(len(xy)):
             ok = np.isfinite(dist[i])
-            good = np.abs((self.heading[idx[i][ok]] - heading[i] + np.pi) % (2 * np.pi) - np.pi) < max_angle
+            good = np.abs(wrap_angle(self.heading[idx[i][ok]] - heading[i])) < max_angle
             if good.any():
                 out[i] = dist[i][ok][good].min()
         return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import pytest
@@ -64,8 +65,9 @@ def _tiny_configs(tmp_path):
     d.mkdir()
     (d / "default.yaml").write_text(
         "model: {backbone: efficientnet_lite0, pretrained: false, input_size: 32, hidden_dim: 16, enc_layers: 1,\n"
-        "        dec_layers: 1, nheads: 2, dim_feedforward: 16, num_queries: 3, points: 6}\n"
+        "        dec_layers: 1, nheads: 2, dim_feedforward: 16, num_queries: 3, points: 6, anchors: border}\n"
         "loss: {mask_weight: 0.0}\n"
+        "postprocess: {p_min: 0.0}\n"  # every path kept (straight to its anchor at first): graphs to score
         "data: {batch_size: 2, augment: {enabled: false}}\n"
         "train: {threads: 1, val_every: 0, ckpt_every: 2, warmup_steps: 1}\n"
         "stages: [{name: paths, steps: 4}]\n")
@@ -93,7 +95,7 @@ def test_a_tiny_run_writes_both_tables_and_resumes_row_by_row(tmp_path, monkeypa
     from algt.training import fit
 
     for split in ("train", "eval"):
-        paper._prepare_split(first, split, 1, 6, None)
+        paper.prepare_split(first, split, 1, 6, None)
     longer = build_plan(city["root"], out, configs_dir=configs, rows=rows)  # 4 steps, checkpoint at 2
     fit(longer.trainings[0].config, longer.trainings[0].run_dir, stop_after=3, progress=False)
     assert longer.trainings[0].step == 0 and build_plan(city["root"], out, configs_dir=configs,
@@ -109,7 +111,15 @@ def test_a_tiny_run_writes_both_tables_and_resumes_row_by_row(tmp_path, monkeypa
     assert ablation[0]["published"]["apls"] == 0.664
     test = json.loads((out / "test.json").read_text())["rows"]
     assert test[0]["status"] == "done" and test[0]["checkpoint"] == "checkpoint-best.pt"
-    assert test[0]["published"]["apls"] == 0.714 and 0.0 <= test[0]["algt"]["apls"] <= 1.0
+    assert test[0]["published"]["apls"] == 0.714
+    # the table's figures are the official metrics of the saved predictions on the test split
+    scores = tmp_path / "test-scores.json"
+    assert main(["evaluate", str(out / "runs" / "default" / "submission-test.pickle"),
+                 str(resumed.split_dirs["test"] / "annotations.pickle"), "--split", "test", "--json", str(scores),
+                 "--no-progress"]) == 0
+    overall = {k: math.nan if v is None else v for k, v in json.loads(scores.read_text())["overall"].items()}
+    assert overall["geo_recall"] > 0 and overall["iou"] > 0  # figures that can differ
+    assert {k: test[0]["algt"][k] for k in overall} == pytest.approx(overall, abs=1e-9, nan_ok=True)
     md = (out / "ablation.md").read_text()
     assert "| Representation | Polyline | algt (polyline, step 4) |" in md and "| | | published | 0.479 |" in md
     assert (out / "runs" / "default" / "submission-test.pickle").is_file()

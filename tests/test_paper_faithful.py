@@ -15,7 +15,7 @@ from algt.config import load_config
 from algt.data.dataset import SampleDirDataset, collate_fn
 from algt.engine import evaluate
 from algt.training import fit
-from algt.paper import mask_iou
+from algt.metrics.masks import mask_iou
 from algt.graph.representation import Representation
 from helpers_engine import write_samples
 

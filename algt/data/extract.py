@@ -26,7 +26,6 @@ __all__ = [
     "EGO_CONTEXT_XY",
     "ego_affine",
     "warp_window",
-    "successor_subgraph",
     "graph_to_frame",
     "crop_to_roi",
     "bfs_relabel",
@@ -95,11 +94,6 @@ def array_reader(array: np.ndarray) -> WindowReader:
         return out
 
     return read
-
-
-def successor_subgraph(graph: nx.DiGraph, start: Hashable, radius: float) -> nx.DiGraph:
-    """Nodes reachable from ``start`` along directed edges within path length ``radius`` px."""
-    return graph.subgraph(reach_distances(graph, start, radius).keys()).copy()
 
 
 def reach_distances(graph: nx.DiGraph, start: Hashable, radius: float) -> dict:

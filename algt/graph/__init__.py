@@ -5,6 +5,8 @@ in pixels of the 256x256 ROI (x = column, y = row pointing down); the ego starts
 facing up (towards y = 0).
 """
 
+import math
+
 ROI_SIZE = 256
 CONTEXT_SIZE = 512
 ROI_OFFSET = (CONTEXT_SIZE - ROI_SIZE) // 2  # 128: the ROI is context[128:384, 128:384]
@@ -16,3 +18,8 @@ METRES_PER_PIXEL = 0.15
 # aggregation rules (algt.graph.aggregate).
 REPRESENTATIONS = ("polyline", "bezier")
 AGGREGATION_RULES = ("nearest", "divergence")
+
+
+def wrap_angle(angle):
+    """An angle in radians (a float or a numpy array) wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi

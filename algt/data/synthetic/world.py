@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
+from algt.graph import wrap_angle
 from algt.graph.curves import arc_length, evaluate_bezier, resample_polyline
 
 NODE_SPACING_PX = 13.3  # 2 m, the median edge length of the real annotations
@@ -125,10 +126,6 @@ def _resample_spacing(points: np.ndarray, spacing: float = NODE_SPACING_PX) -> n
 
 def _heading(v: np.ndarray) -> float:
     return math.atan2(float(v[1]), float(v[0]))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _end_direction(points: np.ndarray, at_end: bool) -> np.ndarray:
@@ -322,7 +319,7 @@ def _turn_options(j: int, r_in: Road, incident: list[Road]) -> dict[str, tuple[R
         lanes_out = r_out.lanes.get("ab" if r_out.a == j else "ba", [])
         if not lanes_out:
             continue
-        delta = _wrap(_heading(_end_direction(lanes_out[0].points, at_end=False)) - h_in)
+        delta = wrap_angle(_heading(_end_direction(lanes_out[0].points, at_end=False)) - h_in)
         kind = _turn_type(delta, len(incident))
         if kind is not None and kind not in options:
             options[kind] = (r_out, lanes_out)

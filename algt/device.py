@@ -1,0 +1,21 @@
+"""The torch device of a run: one rule for training, prediction, mapping and the benches."""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["DEVICE_CHOICES", "select_device"]
+
+DEVICE_CHOICES = ("auto", "cpu", "cuda")
+
+
+def select_device(choice: str = "auto", index: int = 0) -> torch.device:
+    """``auto``: CUDA device ``index`` when a GPU is present, else the CPU; ``cpu``; ``cuda``
+    (a ValueError when no GPU is present). ``index``: the GPU of this process (torchrun's local rank)."""
+    if choice not in DEVICE_CHOICES:
+        raise ValueError(f"unknown device {choice!r}; choose one of {', '.join(DEVICE_CHOICES)}")
+    if choice == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device cuda was asked for, but no CUDA device is available")
+    if choice == "cpu" or not torch.cuda.is_available():
+        return torch.device("cpu")
+    return torch.device("cuda", index)
