@@ -151,3 +151,30 @@ def test_yaml_1_1_exponent_strings_are_numbers(tmp_path):
 def test_every_shipped_config_passes_the_checks():
     for path in CONFIGS.rglob("*.yaml"):
         load_config(path)
+
+
+def _leaf_keys(section, prefix=""):
+    for key, value in section.items():
+        if isinstance(value, dict) and key != "losses":
+            yield from _leaf_keys(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}"
+
+
+def test_print_config_gives_every_key_its_value_meaning_and_default(capsys):
+    from algt.cli import main
+    from algt.config import MEANINGS
+
+    keys = [k for k in _leaf_keys({k: v for k, v in DEFAULTS.items() if k != "stages"})]
+    keys += [f"stages.{k}" for k in DEFAULTS["stages"][0]]
+    assert all(MEANINGS.get(k) for k in keys), [k for k in keys if not MEANINGS.get(k)]
+    assert main(["train", "--print-config", str(CONFIGS / "demo.yaml"), "train.lr=3e-4"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    # one line per key: "key: value  # meaning" (nested keys indented under their section)
+    for key in keys:
+        name = key.rsplit(".", 1)[-1]
+        meaning = MEANINGS[key]
+        assert any(line.lstrip(" -").startswith(f"{name}: ") and f"# {meaning}" in line for line in lines), key
+    assert "  lr: 0.0003  # peak learning rate of the new layers (default: 0.0001)" in lines
+    assert "  device: auto  # " + MEANINGS["train.device"] in lines  # the default: no "(default: ...)"
+    assert "    steps: 3800  # optimisation steps of the stage (default: 1000)" in lines
