@@ -12,7 +12,8 @@ import importlib
 import importlib.util
 import sys
 
-COMMANDS = ("oracle", "evaluate", "synth", "prepare", "train", "predict", "demo", "ablate", "paper-tables", "map")
+COMMANDS = ("oracle", "evaluate", "synth", "prepare", "train", "predict", "demo", "ablate", "paper-tables", "map",
+            "export")
 
 
 class _Parser(argparse.ArgumentParser):

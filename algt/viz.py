@@ -15,8 +15,9 @@ import numpy as np
 from algt.fileio import save_figure
 from algt.graph import CONTEXT_SIZE, ROI_OFFSET, ROI_SIZE
 
-__all__ = ["darken_context", "draw_graph", "render_prediction"]
+__all__ = ["darken_context", "draw_graph", "draw_scale_bar", "render_prediction"]
 
+MODEL_GSD = 0.15  # metres per pixel of the crops
 
 
 def darken_context(rgb_context: np.ndarray, factor: float = 0.45) -> np.ndarray:
@@ -40,10 +41,37 @@ def draw_graph(ax, graph: nx.DiGraph, colour: str) -> None:
         ax.scatter(xy[:, 0], xy[:, 1], s=8, c=colour, zorder=3)
 
 
+def draw_scale_bar(ax, metres_per_px: float = MODEL_GSD) -> None:
+    """A scale bar (a round length in metres, about a fifth of the view) in the axes' bottom left."""
+    from algt.mapping.overlay import nice_length
+
+    x0, x1 = sorted(ax.get_xlim())
+    y_bottom = max(ax.get_ylim())
+    metres = nice_length((x1 - x0) / 5 * metres_per_px)
+    length = metres / metres_per_px
+    x, y = x0 + 0.04 * (x1 - x0), y_bottom - 0.05 * (x1 - x0)
+    ax.plot([x, x + length], [y, y], color="white", lw=3, solid_capstyle="butt")
+    ax.text(x + length / 2, y - 0.02 * (x1 - x0), f"{metres:g} m", color="white", ha="center", va="bottom",
+            fontsize=8)
+
+
+def _legend_handles(with_gt: bool) -> list:
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="orange", lw=2, label="path proposals (opacity = score)"),
+               Line2D([], [], color="deepskyblue", lw=1.5, marker=">", markersize=5,
+                      label="predicted graph (arrow: driving direction)"),
+               Line2D([], [], color="red", marker="^", ls="", label="ego pose (facing up)")]
+    if with_gt:
+        handles.append(Line2D([], [], color="lime", lw=1.5, marker=">", markersize=5, label="ground truth"))
+    return handles
+
+
 def render_prediction(path: str | os.PathLike, rgb_context: np.ndarray, proposals: Sequence[np.ndarray],
                       scores: Sequence[float], graph: nx.DiGraph, gt: nx.DiGraph | None = None,
                       title: str = "") -> None:
-    """Write a PNG: proposals (each (L, 2) ROI px, opacity = score), the aggregated graph, the GT."""
+    """Write a PNG: proposals (each (L, 2) ROI px, opacity = score), the aggregated graph, the GT,
+    with a legend and a scale bar in metres (0.15 m/px)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,7 +79,7 @@ def render_prediction(path: str | os.PathLike, rgb_context: np.ndarray, proposal
 
     image = darken_context(np.asarray(rgb_context))
     panels = 3 if gt is not None else 2
-    fig, axes = plt.subplots(1, panels, figsize=(4.2 * panels, 4.4), dpi=100)
+    fig, axes = plt.subplots(1, panels, figsize=(4.2 * panels, 4.8), dpi=100)
     for ax, name in zip(axes, ("proposals", "aggregated graph", "ground truth")):
         ax.imshow(image)
         ax.set_title(name, fontsize=10)
@@ -67,8 +95,10 @@ def render_prediction(path: str | os.PathLike, rgb_context: np.ndarray, proposal
         ax.plot(*ego, marker="^", color="red", markersize=7)
         ax.set_xlim(0, CONTEXT_SIZE)
         ax.set_ylim(CONTEXT_SIZE, 0)
+        draw_scale_bar(ax)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.legend(handles=_legend_handles(gt is not None), loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     save_figure(fig, path)
     plt.close(fig)

@@ -133,9 +133,10 @@ def _write_predictions(predictor, images, poses, out, args, console) -> list:
         task = bar.add_task("predict", total=len(images))
         for path, image, pred in iter_predictions(predictor, images, poses, args.gsd, args.batch_size):
             if min(image.rgb.shape[:2]) < CONTEXT_SIZE and not (crop and crop <= ROI_SIZE):
-                console.print(f"[yellow]note: {path.name} is {image.rgb.shape[1]}x{image.rgb.shape[0]} px at 0.15 m/px, "
-                              f"smaller than the {CONTEXT_SIZE}x{CONTEXT_SIZE} context: padded with black beyond "
-                              "the image (less context: expect weaker predictions)")
+                size = f"{image.rgb.shape[1]}x{image.rgb.shape[0]}"
+                console.print(f"[yellow]note: {path.name} is {size} px at 0.15 m/px, smaller than the "
+                              f"{CONTEXT_SIZE}x{CONTEXT_SIZE} context: padded with black beyond the image "
+                              "(less context: expect weaker predictions)")
             frame = coordinate_frame(image)
             frame.pop("description", None)
             if frame["kind"] == "crs":  # pixel coordinates; the transform maps pixel corners to the CRS

@@ -184,22 +184,37 @@ def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> Aeri
 
 def write_overlay(path: str | os.PathLike, rgb: np.ndarray, graph: nx.DiGraph,
                   gt: nx.DiGraph | None = None, max_side: int = 2400) -> None:
-    """The image (darkened) with the graph: edges cyan with arrow heads; GT in magenta below."""
-    canvas = (rgb.astype(np.float32) * 0.55).astype(np.uint8)
-    scale = min(1.0, max_side / max(canvas.shape[:2]))
+    """The image (at most ``max_side`` px, darkened) with the graph: edges cyan with arrow heads
+    (the driving direction), the GT in magenta below; a legend and a scale bar in metres.
+
+    ``rgb`` is ``(H, W, 3)`` uint8 at 0.15 m/px and the graphs are in its pixels. The image is
+    downscaled first, as uint8 (memory: the canvas, not a float copy of the image); geometry off
+    the image (a far tile offset, a shifted GT, non-finite positions) is clipped away or skipped.
+    """
+    from algt.mapping.overlay import draw_arrows, draw_legend, draw_scale_bar
+
+    h, w = rgb.shape[:2]
+    scale = min(1.0, max_side / max(h, w))
     if scale < 1.0:
-        canvas = cv2.resize(canvas, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        canvas = cv2.resize(rgb, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    else:
+        canvas = np.array(rgb, dtype=np.uint8, copy=True)
+    canvas = cv2.convertScaleAbs(canvas, alpha=0.55)
+    sx, sy = canvas.shape[1] / w, canvas.shape[0] / h  # the resize's own factors per axis
 
-    def draw(g, colour, thickness):
+    def segments(g):
         for u, v in g.edges:
-            p = np.asarray(g.nodes[u]["pos"][:2]) * scale
-            q = np.asarray(g.nodes[v]["pos"][:2]) * scale
-            cv2.arrowedLine(canvas, tuple(int(round(c)) for c in p), tuple(int(round(c)) for c in q), colour,
-                            thickness, cv2.LINE_AA, tipLength=0.3)
+            p = np.asarray(g.nodes[u]["pos"][:2], dtype=np.float64)
+            q = np.asarray(g.nodes[v]["pos"][:2], dtype=np.float64)
+            yield (p + 0.5) * (sx, sy) - 0.5, (q + 0.5) * (sx, sy) - 0.5  # pixel centres, as cv2.resize maps them
 
+    legend = [("prediction (arrow: driving direction)", (0, 255, 255), 1)]
     if gt is not None:
-        draw(gt, (255, 0, 255), 3)
-    draw(graph, (0, 255, 255), 1)
+        draw_arrows(canvas, list(segments(gt)), (255, 0, 255), 3)
+        legend.append(("ground truth", (255, 0, 255), 3))
+    draw_arrows(canvas, list(segments(graph)), (0, 255, 255), 1)
+    draw_legend(canvas, legend)
+    draw_scale_bar(canvas, MODEL_GSD * w / canvas.shape[1])
     atomic_write(path, png_bytes(canvas, path))
 
 
