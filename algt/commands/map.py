@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoJSON/overlay"
+HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoPackage/overlay"
 DESCRIPTION = """\
 Drives the successor model over IMAGE (any size; resampled to the model's 0.15 m/px): each
 pose's rotated 512x512 context crop is predicted (batched), the successor graph is mapped back
@@ -17,8 +17,10 @@ and, for a model with lane masks, while the candidates' stitched lane mask holds
 whole. A killed run resumes from DIR/map-state.pkl.
 
 Writes DIR/full_lgp.pickle (the benchmark's Full-LGP format {city: {split: {tile_id: DiGraph}}},
-city pixels), DIR/graph.geojson (one directed LineString per edge; image pixels, or the CRS of a
-GeoTIFF), DIR/overlay.png and DIR/summary.json (poses, nodes, time).
+city pixels), DIR/graph.gpkg (GeoPackage: layers lanes, edges, nodes; in the CRS of a GeoTIFF,
+else in the image's pixels as a local frame), for a GeoTIFF also DIR/graph.geojson (RFC 7946: the
+lanes in WGS84 lon/lat), DIR/overlay.png (legend, scale bar) and DIR/summary.json (poses, nodes,
+time, coordinate_frame); docs/outputs.md.
 PNG/JPEG are plain pixels: give their resolution with --gsd (m/px, default 0.15). A GeoTIFF
 (north-up, square pixels, read with rasterio) gives its resolution and CRS; --gsd overrides the
 resolution. The tile id (city_i_X_Y) comes from the image name (as 'algt synth --task full'
