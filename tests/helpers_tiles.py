@@ -43,9 +43,11 @@ def lanes_gt(width: int, height: int, spacing: float = 10.0) -> tuple[nx.DiGraph
     return graph, lanes
 
 
-def write_lanes_world(out_dir: Path, width: int, height: int, sparse: bool = False) -> tuple[Path, Path]:
+def write_lanes_world(out_dir: Path, width: int, height: int, sparse: bool = False,
+                      lanes_box: tuple[int, int, int, int] | None = None) -> tuple[Path, Path]:
     """``(image, gt)``: a grey GeoTIFF (tiled; ``sparse``: no pixel block written, GDAL reads zeros)
-    named ``map_0_0_0.tif`` (offset 0: GT px = image px) and its GT ``.gpickle``."""
+    named ``map_0_0_0.tif`` (offset 0: GT px = image px) and its GT ``.gpickle``: the lanes of
+    :func:`lanes_gt` over the whole image or only over ``lanes_box`` ``(x, y, width, height)``."""
     import rasterio
     from rasterio.transform import from_origin
     from rasterio.windows import Window
@@ -62,7 +64,10 @@ def write_lanes_world(out_dir: Path, width: int, height: int, sparse: bool = Fal
             for y in range(0, height, 1024):
                 h = min(1024, height - y)
                 dst.write(np.full((3, h, width), 90, dtype=np.uint8), window=Window(0, y, width, h))
-    gt, _ = lanes_gt(width, height)
+    x, y, w, h = lanes_box or (0, 0, width, height)
+    gt, _ = lanes_gt(w, h)
+    for n in gt:
+        gt.nodes[n]["pos"] = gt.nodes[n]["pos"] + (x, y)
     gt_path = out_dir / "gt.gpickle"
     save_graph_pickle(gt, gt_path)
     return image, gt_path

@@ -83,6 +83,9 @@ class WindowedImage:
             except RasterioIOError as exc:
                 self.close()
                 raise ValueError(f"{self.path}: not a readable image (PNG, JPEG or TIFF): {exc}") from exc
+            except BaseException:
+                self.close()
+                raise
             if self._src.count < 3:
                 raise ValueError(f"{self.path}: expected an RGB image with 3 bands, got {self._src.count}")
             if self._src.dtypes[0] != "uint8":
@@ -123,17 +126,27 @@ class WindowedImage:
                                   resampling=resampling)
         return np.ascontiguousarray(np.moveaxis(data, 0, -1))
 
-    def thumbnail(self, max_side: int) -> tuple[np.ndarray, float]:
-        """The whole image at most ``max_side`` px on its longer side (read decimated: bounded
-        memory) and its scale (thumbnail px per model px)."""
+    def thumbnail(self, max_side: int, strip_bytes: int = 64 * 2 ** 20) -> tuple[np.ndarray, float]:
+        """The whole image at most ``max_side`` px on its longer side and its scale (thumbnail px
+        per model px). Read in strips of at most ``strip_bytes`` of source pixels: GDAL resamples
+        a decimated read from a buffer of the whole source window, so one read of the whole
+        image would hold all of it."""
         scale = min(1.0, max_side / max(self.width, self.height))
         size = (max(1, round(self.width * scale)), max(1, round(self.height * scale)))
         if self._array is not None:
             return cv2.resize(self._array, size, interpolation=cv2.INTER_AREA), scale
         from rasterio.enums import Resampling
+        from rasterio.windows import Window
 
-        data = self._src.read([1, 2, 3], out_shape=(3, size[1], size[0]), resampling=Resampling.average)
-        return np.ascontiguousarray(np.moveaxis(data, 0, -1)), scale
+        (w, h), out = self.info.source_size, np.zeros((size[1], size[0], 3), dtype=np.uint8)
+        rows_per_strip = max(1, int(strip_bytes / (3 * w) * size[1] / h))  # thumbnail rows
+        for r0 in range(0, size[1], rows_per_strip):
+            r1 = min(r0 + rows_per_strip, size[1])
+            window = Window(0, r0 * h / size[1], w, (r1 - r0) * h / size[1])
+            strip = self._src.read([1, 2, 3], window=window, out_shape=(3, r1 - r0, size[0]),
+                                   resampling=Resampling.average)
+            out[r0:r1] = np.moveaxis(strip, 0, -1)
+        return out, scale
 
     def close(self) -> None:
         if self._src is not None:

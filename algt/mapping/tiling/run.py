@@ -169,6 +169,8 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
                     done["tiles"].append(t.index)
                     done["seconds"] += seconds
                 bar.advance(task)
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        done["cpu_seconds"] = round(usage.ru_utime + usage.ru_stime, 3)  # this process so far, imports included
         done["peak_rss_mb"] = round(_peak_rss_mb(), 1)
         ranks = distributed.all_gather_object(done)  # the barrier: every tile is written
         if rank != 0:
