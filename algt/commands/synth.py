@@ -104,4 +104,8 @@ def run(args) -> int:
             source = f"{args.samples} generated (seed {args.seed}, {args.split})"
         console.print(f"realism: real eval annotations vs synthetic {source}")
         print(format_report(real, graph_statistics(graphs)))
+        from algt.data.synthetic.render import DEFAULT_LEVERS
+        from algt.data.synthetic.stats import element_statistics, format_elements
+
+        print(format_elements(element_statistics(args.seed, worlds=2, split=args.split), DEFAULT_LEVERS))
     return 0
