@@ -32,6 +32,12 @@ Limits (docs/reliability.md): IMAGE at most 2^30 px (from its header, before dec
 per DIR (DIR/.algt.lock); DIR/map-state.pkl resumes only from the same image, checkpoint and GT
 bytes and the same settings. Outputs must not be inputs, directories or devices.
 
+An image longer than 4096 px (or any image, with --tile-size PX) is mapped in overlapping tiles
+(2048 px cores, 256 px overlap) read by windows, so memory stays bounded; each tile's graph is
+kept in DIR/tiles/ (a killed run resumes per tile) and the tiles are stitched into one graph
+without seams. Under torchrun the tiles are spread over the processes (rank r maps tiles r::N,
+rank 0 stitches); any number of processes gives the graph of one (docs/mapping-scale.md).
+
 examples:
   algt synth --task full data/full --tiles 1 --seed 0
   algt map data/full/austin_0_39178_3232-rgb.png --checkpoint runs/demo/train/checkpoint-last.pt \\
@@ -39,6 +45,7 @@ examples:
   algt map data/full/austin_0_39178_3232-rgb.png --oracle --gt data/full/annotations_full_lgp.pickle --out runs/map-oracle
   algt map photo.jpg --checkpoint ckpt.pt --gsd 0.3 --out runs/photo
   algt evaluate runs/map/full_lgp.pickle data/full/annotations_full_lgp.pickle --task full
+  torchrun --nproc_per_node 2 -m algt map big.tif --checkpoint ckpt.pt --out runs/big --tile-size 2048
 """
 
 
@@ -78,6 +85,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
     parser.add_argument("--d-max", type=float, default=None, help="override postprocess.d_max (pixels)")
+    parser.add_argument("--tile-size", type=int, default=None,
+                        help="map in overlapping tiles of this many px (read by windows: bounded memory, "
+                             "resumable per tile, split over torchrun processes); default: tiles of 2048 px "
+                             "for an image longer than 4096 px, else the whole image at once")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -106,6 +117,13 @@ def run(args) -> int:
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)
+    from algt.mapping.tiling import DEFAULT_TILE_SIZE, map_tiled, needs_tiling
+
+    tiled = needs_tiling(args.image, args.gsd, args.tile_size)
+    if tiled:  # under torchrun: join the process group before the model picks its device
+        from algt.distributed import init_distributed
+
+        init_distributed(args.device)
     gt_city = load_tile_gt(args.gt, tile) if args.gt else None
     gt_image = gt_in_image_pixels(gt_city, tile) if gt_city is not None else None
     config = MapConfig(seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
@@ -131,14 +149,25 @@ def run(args) -> int:
 
     columns = (TextColumn("map"), BarColumn(), TextColumn("{task.completed} poses, {task.fields[queued]} queued"),
                TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=True, disable=args.no_progress) as bar:
-        task = bar.add_task("map", total=args.max_poses, queued=0)
-        summary = map_image(args.image, args.out, driver, gsd=args.gsd, tile=tile, split=args.split,
-                            config=config, identity=identity, gt_overlay=gt_image,
-                            progress=lambda done, queued: bar.update(task, completed=done, queued=queued))
-    console.print(f"{summary['poses_driven']} poses ({'resumed, ' if summary['resumed'] else ''}"
-                  f"{'complete' if summary['complete'] else 'budget spent'}), {summary['nodes']} nodes, "
-                  f"{summary['edges']} edges in {summary['drive_seconds']:.1f} s of driving -> {args.out}")
+    if tiled:
+        summary = map_tiled(args.image, args.out, driver, gsd=args.gsd, tile=tile, split=args.split, config=config,
+                            identity=identity, gt_overlay=gt_image, tile_size=args.tile_size or DEFAULT_TILE_SIZE,
+                            progress=not args.no_progress)
+        if summary is None:
+            return 0  # torchrun: rank 0 stitches and reports
+        t = summary["tiling"]
+        console.print(f"{t['tiles']} tiles ({t['tiles_resumed']} resumed) on {t['ranks']} process(es), "
+                      f"{summary['nodes']} nodes, {summary['edges']} edges in {summary['drive_seconds']:.1f} s "
+                      f"of mapping -> {args.out}")
+    else:
+        with Progress(*columns, console=console, transient=True, disable=args.no_progress) as bar:
+            task = bar.add_task("map", total=args.max_poses, queued=0)
+            summary = map_image(args.image, args.out, driver, gsd=args.gsd, tile=tile, split=args.split,
+                                config=config, identity=identity, gt_overlay=gt_image,
+                                progress=lambda done, queued: bar.update(task, completed=done, queued=queued))
+        console.print(f"{summary['poses_driven']} poses ({'resumed, ' if summary['resumed'] else ''}"
+                      f"{'complete' if summary['complete'] else 'budget spent'}), {summary['nodes']} nodes, "
+                      f"{summary['edges']} edges in {summary['drive_seconds']:.1f} s of driving -> {args.out}")
     if gt_city is not None:
         from algt.fileio import atomic_write
         from algt.graph.io import load_benchmark_pickle
