@@ -88,16 +88,23 @@ def export_checkpoint(checkpoint: str | os.PathLike, out: str | os.PathLike, fmt
 
 
 def _export_onnx(network, example, names: list[str], meta: dict, path: Path) -> None:
+    import logging
     import warnings
 
     import onnx
     import torch
 
     batch = torch.export.Dim("batch", min=1, max=1024)
-    with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")  # the exporter's notes on its own internals
-        program = torch.onnx.export(network, (example,), dynamo=True, input_names=["images"], output_names=names,
-                                    dynamic_shapes={"images": {0: batch}}, verbose=False)
+    optimizer_log = logging.getLogger("onnxscript")
+    level = optimizer_log.level
+    optimizer_log.setLevel(logging.ERROR)  # its notes on ops it does not fold
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")  # the exporter's notes on its own internals
+            program = torch.onnx.export(network, (example,), dynamo=True, input_names=["images"],
+                                        output_names=names, dynamic_shapes={"images": {0: batch}}, verbose=False)
+    finally:
+        optimizer_log.setLevel(level)
     proto = program.model_proto
     onnx.helper.set_model_props(proto, {METADATA_KEY: json.dumps(meta)})
     onnx.save(proto, str(path))
