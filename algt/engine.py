@@ -196,7 +196,7 @@ def train_steps(model: torch.nn.Module, criterion: Callable, batches: Iterator, 
 
 # ----------------------------------------------------------------------------- evaluation
 
-@torch.no_grad()
+@torch.inference_mode()  # no autograd bookkeeping at all (no_grad still tracks versions and views)
 def predict_batch(model: torch.nn.Module, postprocess: Callable, images: torch.Tensor, amp: str = "none") -> list[dict]:
     """Images (B, 3, 512, 512) in [0, 1] -> per image ``{"points", "scores", "graph"}``
     (proposals in ROI pixels, their scores, the aggregated DiGraph), plus ``"lane_prob"`` where the

@@ -73,16 +73,20 @@ def main() -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--channels-last", action="store_true", help="the model's weights in channels-last order")
     parser.add_argument("--amp", choices=("none", "bf16"), default="none",
                         help="also time the forward pass under bf16 autocast and compare its outputs")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device("cpu")
     driver, model = build_driver(args.checkpoint, device)
+    if args.channels_last:
+        model.to(memory_format=torch.channels_last)
     contexts = load_contexts(args.data, max(args.batches))
     poses = [(256.0, 256.0, 0.0)] * len(contexts)  # the driver reads the crops; poses only pass through
     print(f"torch {torch.__version__}, {args.threads} thread(s); "
-          f"{'checkpoint ' + args.checkpoint if args.checkpoint else 'demo model, random weights'}")
+          f"{'checkpoint ' + args.checkpoint if args.checkpoint else 'demo model, random weights'}"
+          f"{', channels-last weights' if args.channels_last else ''}")
     print(f"| batch | predict ms/pose | forward ms/pose | post-processing ms/pose |"
           + (" bf16 forward ms/pose |" if args.amp == "bf16" else ""))
     print("|------:|----------------:|----------------:|------------------------:|"

@@ -246,10 +246,10 @@ class PostProcess(nn.Module):
     def forward(self, outputs: dict[str, torch.Tensor]) -> list[dict]:
         scores = outputs["pred_logits"].float().sigmoid().cpu().numpy()
         params = to_pixels(outputs["pred_points"].float().cpu().numpy())  # (B, Q, n_cp, 2)
+        decoded = self.representation.decode(params, self.curve_samples)  # (B, Q, m, 2), the whole batch at once
         results = []
-        for image_scores, image_params in zip(scores, params):
-            paths = [self.representation.decode(p, self.curve_samples) for p in image_params]
-            graph: nx.DiGraph = aggregate_paths(paths, image_scores, p_min=self.p_min, d_max=self.d_max,
+        for image_scores, paths in zip(scores, decoded):
+            graph: nx.DiGraph = aggregate_paths(list(paths), image_scores, p_min=self.p_min, d_max=self.d_max,
                                                 rule=self.aggregation, p_rel=self.p_rel)
-            results.append({"points": np.stack(paths), "scores": image_scores, "graph": graph})
+            results.append({"points": paths, "scores": image_scores, "graph": graph})
         return results
