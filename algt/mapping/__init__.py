@@ -62,7 +62,8 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     """
     out_dir = Path(out_dir)
     image = load_aerial_image(image_path, gsd)  # a bad image fails before anything is written
-    _check_before_work(image_path, image, out_dir, config or MapConfig(), identity or {}, gt_overlay)
+    _check_before_work(image_path, image, out_dir, config or MapConfig(), identity or {}, gt_overlay,
+                       tile or default_tile_id(image_path))
     with directory_lock(out_dir):  # a second run into out_dir is refused until this one ends
         make_directory(out_dir)
         remove_stale_temporaries(out_dir)  # what a killed writer left
@@ -107,18 +108,24 @@ def _fingerprints(image_path, identity: dict) -> dict:
 
 
 def _check_before_work(image_path, image, out_dir: Path, config: MapConfig, identity: dict,
-                       gt_overlay: nx.DiGraph | None) -> None:
+                       gt_overlay: nx.DiGraph | None, tile: str) -> None:
     """What would fail or come out empty only after the work: an image too small for one seed
-    pose, a GT (image px) with no node inside the image, an output path that is a directory,
-    a device or one of the inputs."""
+    pose, a tile offset or GT (image px) beyond the +-2^31 px any evaluator can draw, a GT with
+    no node inside the image, an output path that is a directory, a device or one of the inputs."""
+    from algt.metrics import graph_arrays
+
     h, w = image.rgb.shape[:2]
+    _, _, ox, oy = parse_tile_id(tile)
+    if max(abs(ox), abs(oy)) + max(w, h) >= 2 ** 31:
+        raise ValueError(f"tile id {tile}: its offset ({ox}, {oy}) puts the graph beyond +-2^31 px, which no "
+                         "evaluator can draw (the Full-LGP offsets are city pixels, a few 10^4)")
     if min(w, h) < ROI_SIZE or not seed_poses(w, h, config.seed_spacing, config.seed_headings, config.margin):
         need = max(ROI_SIZE, 2 * config.margin + config.seed_spacing / 2)  # one ROI; the first grid pose
         raise ValueError(f"{image_path}: {w}x{h} px at {MODEL_GSD} m/px is too small to map: it needs at least "
                          f"{need:g} px on each side (one {ROI_SIZE} px ROI, the area one prediction covers, "
                          "and a seed pose)")
     if gt_overlay is not None and gt_overlay.number_of_nodes():
-        xy = np.array([p[:2] for _, p in gt_overlay.nodes(data="pos")], dtype=np.float64)
+        xy = graph_arrays(gt_overlay, str(identity.get("gt", "the GT"))).pos  # finite, within +-2^31 px
         if not ((xy >= 0) & (xy < [w, h])).all(axis=1).any():
             raise ValueError(f"{identity.get('gt', 'the GT')}: none of its {len(xy)} nodes lies inside the "
                              f"{w}x{h} px image of this tile: a wrong tile id (--tile-id) or GT file?")

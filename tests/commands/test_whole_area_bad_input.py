@@ -94,6 +94,9 @@ def inputs(tmp_path_factory):
     del no_pos.nodes[next(iter(no_pos))]["pos"]
     nan_pos.nodes[next(iter(nan_pos))]["pos"] = np.array([np.nan, 1.0])
     dump("gt-nopos.pickle", no_pos)
+    far = gt.copy()
+    far.nodes[next(iter(far))]["pos"] = far.nodes[next(iter(far))]["pos"] + 1e12  # one node shifted by 1e12
+    dump("gt-far.pickle", far)
     dump("gt-nan.pickle", nan_pos)
     big = nx.DiGraph()
     big.add_nodes_from((i, {"pos": np.array([float(i % 500), float(i // 500)])}) for i in range(60001))  # off the tile
@@ -353,6 +356,11 @@ CASES = {
     "synth-resume-truncated-tile": ("synth --task full {t}/f --tiles 1 --size 512", 0, "", [], _damaged_synth_tile),
     # 11. one run per output directory
     "map-out-locked": (MAP + " --out {t}/m", 2, "m: is in use by another algt run", [], _locked),
+    # 1. (the overlay's geometry, found before the work): a GT node shifted by 1e12, a huge tile offset
+    "map-gt-node-shifted-1e12": (MAP.replace("{gt.pickle}", "{gt-far.pickle}") + " --out {t}/m", 2,
+                                 "beyond +-2^31 px", ["m"], _image),
+    "map-huge-tile-offset": ("map {t}/img.png --checkpoint {ckpt.pt} --tile-id austin_0_1000000000000_0 --out {t}/m",
+                             2, "tile id austin_0_1000000000000_0: its offset", ["m"], _image),
 }
 
 
@@ -424,6 +432,22 @@ def test_memory_bounds_under_an_address_space_cap(case, inputs, tmp_path):
     assert proc.returncode == 2, f"{case}: exit code {proc.returncode}:\n{proc.stderr[-2000:]}"
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0], proc.stderr
+
+
+def test_overlay_of_a_20000_px_image_under_an_address_space_cap(tmp_path):
+    """The overlay downscales the uint8 image first: a 20000 px image (1.2 GB) needs no float copy
+    (4.8 GB), so it is drawn under a cap the float copy would exceed."""
+    code = ("import networkx as nx, numpy as np; from algt.mapping.io import write_overlay; "
+            f"write_overlay({str(tmp_path / 'overlay.png')!r}, np.full((20000, 20000, 3), 90, np.uint8), nx.DiGraph())")
+
+    def cap():
+        limit = ADDRESS_SPACE + 2 ** 30  # the interpreter, the image and a 2400 px canvas; not a float copy
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, preexec_fn=cap,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert cv2.imread(str(tmp_path / "overlay.png")).shape[:2] == (2400, 2400)
 
 
 def test_lock_is_released_when_the_holder_ends(tmp_path):
