@@ -8,6 +8,7 @@ pickle, GeoJSON, PNG overlay and JSON summary.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -76,8 +77,10 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
         run = MapRun(image.rgb, driver, config, out_dir / OUTPUT_FILES["state"], ident)
         config = run.config  # with the driver's defaults filled in
         run.run(progress)
-        graph_img = run.graph.to_networkx()
-        graph_city = run.graph.to_networkx(offset=(ox, oy))
+        graph_img = run.lane_graph()
+        graph_city = nx.relabel_nodes(graph_img, {}, copy=True)
+        for _, data in graph_city.nodes(data=True):
+            data["pos"] = data["pos"] + np.array([ox, oy], dtype=np.float64)
         write_full_lgp(out_dir / OUTPUT_FILES["full_lgp"], graph_city, city, split, tile)
         geodata = write_geodata(out_dir, graph_img, image)  # graph.gpkg, and graph.geojson when georeferenced
         write_overlay(out_dir / OUTPUT_FILES["overlay"], image.rgb, graph_img, gt=gt_overlay)
@@ -93,7 +96,7 @@ def map_image(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
             "complete": not run.queue and not run.candidates,
             "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),
             "drive_seconds": round(run.elapsed, 3), "seconds_this_call": round(time.perf_counter() - t0, 3),
-            "resumed": run.resumed, "config": {k: v for k, v in vars(config).items()}, **(identity or {}),
+            "resumed": run.resumed, "config": dataclasses.asdict(config), **(identity or {}),
             "outputs": {**{k: v for k, v in OUTPUT_FILES.items() if k != "state"}, **geodata["files"]},
         }
         atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
@@ -146,7 +149,7 @@ def map_array(rgb: np.ndarray, driver, config: MapConfig | None = None,
     """
     run = MapRun(np.ascontiguousarray(rgb), driver, config or MapConfig())
     run.run(progress)
-    return run.graph.to_networkx()
+    return run.lane_graph()
 
 
 def gt_in_image_pixels(graph: nx.DiGraph, tile: str) -> nx.DiGraph:

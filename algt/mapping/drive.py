@@ -60,14 +60,17 @@ from algt.data.view import view_extent
 from algt.graph import CONTEXT_SIZE, ROI_OFFSET
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle
+from algt.mapping.field import LaneField
 from algt.mapping.graph import GlobalGraph
 from algt.mapping.support import LaneSupport
+from algt.mapping.trace import TraceConfig, trace_lane_graph
 
 __all__ = ["MapConfig", "Driver", "ModelDriver", "OracleDriver", "MapRun", "seed_poses"]
 
 Pose = tuple[float, float, float]
-STATE_VERSION = 3
+STATE_VERSION = 4
 SEEDING_RULES = ("consensus", "grid")
+AGGREGATION_RULES = ("field", "merge")
 
 
 @dataclass
@@ -94,10 +97,19 @@ class MapConfig:
     support_cell: float = 8.0  # LaneSupport grid (px), direction bins, window (cells)
     support_bins: int = 8
     support_box: int = 3
+    aggregation: str = "merge"  # "field": lanes traced along the accumulated evidence; "merge": the fused graph
+    field_cell: float = 2.0  # LaneField grid (px), direction bins, smoothing (px)
+    field_bins: int = 24
+    field_sigma: float = 2.0
+    trace: TraceConfig = field(default_factory=TraceConfig)
 
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
             raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
+        if self.aggregation not in AGGREGATION_RULES:
+            raise ValueError(f"unknown aggregation {self.aggregation!r}; choose one of {AGGREGATION_RULES}")
+        if isinstance(self.trace, dict):  # from a saved state or a summary
+            self.trace = TraceConfig(**self.trace)
         for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "lane_min_prob"):  # fractions
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1] (a fraction), got {getattr(self, name)}")
@@ -190,6 +202,13 @@ class OracleDriver:
         return out
 
 
+def _edge_array(graph: nx.DiGraph) -> np.ndarray:
+    """``(E, 4)`` float32 ``x0, y0, x1, y1`` of the edges of ``graph`` (node ``pos``)."""
+    pos = graph.nodes(data="pos")
+    out = [(*pos[u][:2], *pos[v][:2]) for u, v in graph.edges]
+    return np.asarray(out, dtype=np.float32).reshape(-1, 4)
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -239,6 +258,7 @@ class MapRun:
         else:
             self.queue = grid[::-1]  # popped from the end: the first seed first
         self.driven: list[Pose] = []
+        self.evidence: list[np.ndarray] = []  # per merged prediction: (E, 4) float32 edges x0, y0, x1, y1 (image px)
         self.elapsed = 0.0
         self.resumed = False
         self._driven_grid: dict[tuple[int, int], list[int]] = {}
@@ -258,7 +278,7 @@ class MapRun:
                 "driven": [list(p) for p in self.driven], "elapsed": self.elapsed,
                 "support": self.support.state() if self.support is not None else None,
                 "candidates": [list(p) for p in self.candidates], "voted": self.voted,
-                "seeds": [list(p) for p in self.seeds]}
+                "seeds": [list(p) for p in self.seeds], "evidence": self.evidence}
 
     def _load(self) -> None:
         state = safe_load_pickle(self.state_path)
@@ -277,6 +297,7 @@ class MapRun:
         self.candidates = [tuple(p) for p in state["candidates"]]
         self.voted = int(state["voted"])
         self.seeds = [tuple(p) for p in state["seeds"]]
+        self.evidence = list(state["evidence"])
         self.resumed = True
 
     def save(self) -> None:
@@ -429,6 +450,7 @@ class MapRun:
             image_graph = graph_to_frame(roi_graph, cv2.invertAffineTransform(_roi_affine(pose)))
             if self.support is not None:
                 image_graph = self._supported(image_graph)
+            self.evidence.append(_edge_array(image_graph))
             mapping = self.graph.merge(image_graph)
             new_poses.extend(self._frontier(list(mapping.values())))
         # depth first: the new poses are driven before the remaining seeds, first one first
@@ -449,6 +471,31 @@ class MapRun:
             if progress:
                 progress(len(self.driven) + self.voted, len(self.queue) + len(self.candidates))
         self.save()
+
+    def lane_graph(self) -> nx.DiGraph:
+        """The run's lane graph (``pos`` in image px): with ``aggregation`` "field",
+        lanes traced along the field of every merged prediction (:mod:`algt.mapping.field`,
+        :mod:`algt.mapping.trace`), gated by the lane probability where the model gives one;
+        with "merge", the fused graph itself."""
+        if self.config.aggregation == "merge":
+            return self.graph.to_networkx()
+        return trace_lane_graph(self.lane_field(), self.config.trace)
+
+    def lane_field(self) -> LaneField:
+        """The finalised :class:`LaneField` of every prediction merged so far."""
+        h, w = self.image.shape[:2]
+        lanes = LaneField(w, h, self.config.field_cell, self.config.field_bins, self.config.field_sigma)
+        if self.evidence:
+            edges = np.concatenate(self.evidence).astype(np.float64)
+            lanes.add_segments(edges[:, :2], edges[:, 2:])
+        keep = None
+        if self.support is not None and self.support.has_lanes and self.config.lane_min_prob > 0:
+            rows, cols = lanes.shape
+            cy, cx = np.mgrid[0:rows, 0:cols]
+            xy = np.stack([(cx.ravel() + 0.5) * lanes.cell, (cy.ravel() + 0.5) * lanes.cell], axis=1)
+            keep = (self.support.lane_values(xy) >= self.config.lane_min_prob).reshape(rows, cols)
+        lanes.finalize(keep)
+        return lanes
 
     @property
     def done(self) -> bool:

@@ -1,0 +1,286 @@
+"""One clean lane graph from the lane field: lanes traced along its ridges, joined where they meet.
+
+:func:`trace_lane_graph` takes a finalised :class:`~algt.mapping.field.LaneField` and draws
+every lane once:
+
+1. Starts: the field's cells, strongest first, that reach ``seed_strength`` votes in their best
+   direction, are stronger in that direction than against it, and are not claimed by a lane
+   already traced (no traced node within ``claim_radius`` px with a direction within
+   ``claim_angle``).
+2. Tracing: from a start, the lane is followed downstream and upstream in steps of ``step`` px.
+   Each step moves along the current direction, re-centres on the ridge (the field's maximum
+   within ``normal_search`` px across the lane, sub-pixel) and turns towards the field's own
+   direction there, at most ``max_turn`` rad per step, so the nodes lie on the centreline at a
+   fixed spacing and the polyline is as smooth as the field. A lane ends where the field drops
+   below ``stop_strength`` for more than ``gap_steps`` steps, where the opposite direction is
+   the stronger one (a lane runs one way), or at the image border.
+3. Junctions: a lane that runs into a lane already traced (a node within ``claim_radius`` px,
+   direction within ``claim_angle``) ends there and is joined to it: downstream, it merges into
+   that node; upstream, it splits from it. That is the topology the predictions vote for: lanes
+   meet where their evidence meets.
+4. Clean-up: dead-end spurs shorter than ``min_length`` px and components shorter than
+   ``2 min_length`` are removed (a faint fragment, not a lane).
+
+Positions are image pixels, headings radians in image axes (y down).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from algt.mapping.field import LaneField
+
+__all__ = ["TraceConfig", "trace_lane_graph"]
+
+
+@dataclass(frozen=True)
+class TraceConfig:
+    """Settings of :func:`trace_lane_graph` (px, votes, rad)."""
+
+    step: float = 6.0
+    seed_strength: float = 2.0
+    stop_strength: float = 1.0
+    claim_radius: float = 9.0
+    claim_angle: float = 0.6
+    join_radius: float = 4.0
+    alongside_steps: int = 3
+    normal_search: float = 5.0
+    max_turn: float = 0.3
+    gap_steps: int = 2
+    smooth_iterations: int = 3
+    min_length: float = 40.0
+    max_lane_steps: int = 5000
+
+    def __post_init__(self):
+        for name in ("step", "claim_radius", "claim_angle", "join_radius", "normal_search", "max_turn"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"trace {name} must be a finite number > 0, got {value}")
+        for name in ("seed_strength", "stop_strength", "min_length"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"trace {name} must be a finite number >= 0, got {value}")
+        if self.stop_strength > self.seed_strength:
+            raise ValueError(f"trace stop_strength ({self.stop_strength}) must not exceed seed_strength "
+                             f"({self.seed_strength})")
+
+
+def _wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+class _Nodes:
+    """The traced nodes: positions, lane directions, lane of each, and a grid to find neighbours."""
+
+    def __init__(self, radius: float):
+        self.radius = radius
+        self.xy: list[tuple[float, float]] = []
+        self.heading: list[float] = []
+        self.lane: list[int] = []
+        self.order: list[int] = []  # position along its lane (upstream negative)
+        self.grid: dict[tuple[int, int], list[int]] = {}
+
+    def add(self, x: float, y: float, heading: float, lane: int, order: int) -> int:
+        node = len(self.xy)
+        self.xy.append((x, y))
+        self.heading.append(heading)
+        self.lane.append(lane)
+        self.order.append(order)
+        self.grid.setdefault((int(x // self.radius), int(y // self.radius)), []).append(node)
+        return node
+
+    def remove(self, node: int) -> None:
+        """Take ``node`` out of the neighbour search (a dropped lane end)."""
+        x, y = self.xy[node]
+        self.grid[(int(x // self.radius), int(y // self.radius))].remove(node)
+
+    def near(self, x: float, y: float, heading: float, max_angle: float, lane: int = -1, order: int = 0,
+             min_gap: int = 8) -> int | None:
+        """The nearest node within the radius whose direction is within ``max_angle`` of
+        ``heading``; nodes of ``lane`` count only ``min_gap`` or more steps away (a loop)."""
+        cx, cy = int(x // self.radius), int(y // self.radius)
+        best, best_d = None, self.radius
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for node in self.grid.get((cx + dx, cy + dy), ()):
+                    if self.lane[node] == lane and abs(self.order[node] - order) < min_gap:
+                        continue
+                    if abs(float(_wrap(self.heading[node] - heading))) > max_angle:
+                        continue
+                    d = math.hypot(self.xy[node][0] - x, self.xy[node][1] - y)
+                    if d <= best_d:
+                        best, best_d = node, d
+        return best
+
+
+def trace_lane_graph(field: LaneField, config: TraceConfig | None = None) -> nx.DiGraph:
+    """The lane graph of a finalised ``field`` (module docstring): nodes ``0..N-1`` with ``pos``
+    (float64 ``[x, y]`` image px), edges in the lanes' direction."""
+    cfg = config or TraceConfig()
+    nodes = _Nodes(cfg.claim_radius)
+    edges: list[tuple[int, int]] = []
+    seeds_xy, seeds_heading, _ = field.peaks(cfg.seed_strength)
+    lane = 0
+    for (x, y), heading in zip(seeds_xy, seeds_heading):
+        if nodes.near(x, y, heading, cfg.claim_angle) is not None:
+            continue
+        start = _settle(field, np.array([x, y]), float(heading), cfg)
+        if start is None:
+            continue
+        p, h = start
+        if nodes.near(p[0], p[1], h, cfg.claim_angle) is not None:
+            continue
+        if field.strength(p[None], h)[0] < cfg.seed_strength:
+            continue
+        lane += 1
+        seed = nodes.add(float(p[0]), float(p[1]), h, lane, 0)
+        last, join = _follow(field, nodes, p, h, +1, lane, seed, edges, cfg)
+        if join is not None:
+            edges.append((last, join))
+        first, join = _follow(field, nodes, p, h, -1, lane, seed, edges, cfg)
+        if join is not None:
+            edges.append((join, first))
+    graph = nx.DiGraph()
+    for i, (x, y) in enumerate(nodes.xy):
+        graph.add_node(i, pos=np.array([x, y], dtype=np.float64))
+    graph.add_edges_from((u, v) for u, v in edges if u != v)
+    _prune(graph, cfg.min_length)
+    _smooth(graph, cfg.smooth_iterations)
+    return nx.convert_node_labels_to_integers(graph, ordering="sorted")
+
+
+def _settle(field: LaneField, p: np.ndarray, heading: float, cfg: TraceConfig):
+    """A start moved onto its ridge, with the field's direction there; None where it runs the
+    other way."""
+    h = field.direction(p[0], p[1], heading)
+    x, y = field.ridge(p[0], p[1], h, cfg.normal_search)
+    h = field.direction(x, y, h)
+    if not _one_way(field, x, y, h):
+        return None
+    return np.array([x, y]), h
+
+
+def _one_way(field: LaneField, x: float, y: float, heading: float) -> bool:
+    """Whether the field at ``(x, y)`` is stronger along ``heading`` than against it."""
+    s = field.strength(np.array([[x, y], [x, y]]), np.array([heading, heading + math.pi]))
+    return bool(s[0] > s[1])
+
+
+def _follow(field: LaneField, nodes: _Nodes, p: np.ndarray, heading: float, sign: int, lane: int,
+            seed: int, edges: list, cfg: TraceConfig) -> tuple[int, int | None]:
+    """Trace from the seed node downstream (``sign`` +1) or upstream (-1); adds the nodes and
+    edges, returns ``(last node, node joined or None)``."""
+    prev, cur, h = seed, p, heading
+    misses: list[int] = []  # nodes added below the stop strength since the last strong one
+    join = None
+    alongside = 0  # steps in a row within the claim radius of another lane
+    for k in range(1, cfg.max_lane_steps + 1):
+        move = h if sign > 0 else h + math.pi
+        q = cur + cfg.step * np.array([math.cos(move), math.sin(move)])
+        if not (0 <= q[0] < field.width and 0 <= q[1] < field.height):
+            break
+        q = np.array(field.ridge(q[0], q[1], h, cfg.normal_search))
+        d = q - cur
+        moved = math.atan2(d[1], d[0]) + (0.0 if sign > 0 else math.pi)
+        h_field = field.direction(q[0], q[1], moved)
+        h_new = float(_wrap(moved + 0.5 * _wrap(h_field - moved)))
+        h = float(_wrap(h + np.clip(_wrap(h_new - h), -cfg.max_turn, cfg.max_turn)))
+        near = nodes.near(q[0], q[1], h, cfg.claim_angle, lane, sign * k)
+        if near is not None:
+            alongside += 1
+            gap = math.hypot(nodes.xy[near][0] - q[0], nodes.xy[near][1] - q[1])
+            if gap <= cfg.join_radius or alongside >= cfg.alongside_steps:
+                join = near  # it runs into (or beside) a lane traced already: one lane from here
+                break
+        else:
+            alongside = 0
+        s = field.strength(q[None], h)[0]
+        weak = s < cfg.stop_strength or not _one_way(field, q[0], q[1], h)
+        if weak and len(misses) >= cfg.gap_steps:
+            break
+        node = nodes.add(float(q[0]), float(q[1]), h, lane, sign * k)
+        edges.append((prev, node) if sign > 0 else (node, prev))
+        misses = misses + [node] if weak else []
+        prev, cur = node, q
+    if misses and join is None:  # the lane ends at its last strong node
+        before = _neighbour_before(edges, misses[0], sign)
+        drop = set(misses)
+        edges[:] = [e for e in edges if e[0] not in drop and e[1] not in drop]
+        for node in misses:
+            nodes.remove(node)
+        prev = before
+    return prev, join
+
+
+def _neighbour_before(edges: list, node: int, sign: int) -> int:
+    """The node traced just before ``node`` (its upstream neighbour downstream, and vice versa)."""
+    for u, v in reversed(edges):
+        if sign > 0 and v == node:
+            return u
+        if sign < 0 and u == node:
+            return v
+    raise AssertionError("a traced node without its edge")
+
+
+def _smooth(graph: nx.DiGraph, iterations: int) -> None:
+    """Move each node inside a lane (one edge in, one out) halfway to the mean of its two
+    neighbours, ``iterations`` times (junctions and lane ends stay): the ridge's sub-pixel noise
+    out, the lane's curvature kept."""
+    inner = [n for n in graph.nodes if graph.in_degree(n) == 1 and graph.out_degree(n) == 1]
+    if not inner or iterations <= 0:
+        return
+    index = {n: i for i, n in enumerate(graph.nodes)}
+    xy = np.array([graph.nodes[n]["pos"] for n in graph.nodes], dtype=np.float64)
+    rows = np.array([index[n] for n in inner])
+    before = np.array([index[next(iter(graph.predecessors(n)))] for n in inner])
+    after = np.array([index[next(iter(graph.successors(n)))] for n in inner])
+    for _ in range(iterations):
+        xy[rows] = 0.5 * xy[rows] + 0.25 * (xy[before] + xy[after])
+    for n, i in index.items():
+        graph.nodes[n]["pos"] = xy[i].copy()
+
+
+def _prune(graph: nx.DiGraph, min_length: float) -> None:
+    """Remove dead-end spurs shorter than ``min_length`` px (repeatedly) and components shorter
+    than ``2 min_length``; drop isolated nodes."""
+    if min_length <= 0:
+        graph.remove_nodes_from(list(nx.isolates(graph)))
+        return
+    pos = nx.get_node_attributes(graph, "pos")
+
+    def length(u, v):
+        return float(np.hypot(*(pos[u] - pos[v])))
+
+    undirected = graph.to_undirected(as_view=True)
+    changed = True
+    while changed:
+        changed = False
+        for end in [n for n in graph.nodes if undirected.degree(n) == 1]:
+            if end not in graph or undirected.degree(end) != 1:
+                continue
+            chain, total, cur, before = [end], 0.0, end, None
+            while True:
+                nbrs = [m for m in undirected.neighbors(cur) if m != before]
+                if len(nbrs) != 1:
+                    break
+                nxt = nbrs[0]
+                total += length(cur, nxt)
+                if undirected.degree(nxt) != 2:
+                    break
+                chain.append(nxt)
+                before, cur = cur, nxt
+                if total >= min_length:
+                    break
+            hub = nxt if nbrs else None
+            if total < min_length and hub is not None and undirected.degree(hub) >= 3:
+                graph.remove_nodes_from(chain)
+                changed = True
+    for comp in list(nx.weakly_connected_components(graph)):
+        total = sum(length(u, v) for u, v in graph.subgraph(comp).edges)
+        if total < 2 * min_length:
+            graph.remove_nodes_from(comp)
+    graph.remove_nodes_from(list(nx.isolates(graph)))
