@@ -4,7 +4,7 @@ Each crop's ground truth is recovered from its viz overlay (algt.data.real_crops
 (256x256, no context) is padded with black into the 512 context exactly as ``algt predict
 --image`` does and predicted; scores = the official successor-LGP metrics + lane-pixel P/R at
 8 and 16 px. Means over all seven, over the crops used for choices (CHOICE_CROPS) and over the
-others. ``--synth DIR`` also scores a synthetic eval split (``algt synth DIR --split eval``).
+others. ``--synth DIR ...`` also scores synthetic eval splits (``algt synth DIR --split eval``).
 
   .venv/bin/python bench/real_crops.py runs/demo-base/train/checkpoint-last.pt \
       --figure docs/images/real-crops-before.png --json runs/real-before.json --synth data/synth-heldout
@@ -113,7 +113,7 @@ def main() -> None:
     parser.add_argument("--shared", default=os.environ.get("ALGT_SHARED", str(REPO.parent / "shared")))
     parser.add_argument("--figure", default=None, help="write the GT-vs-prediction figure here")
     parser.add_argument("--title", default="real UrbanLaneGraph crops, model trained on synthetic data only")
-    parser.add_argument("--synth", default=None, help="also score this synthetic eval split (algt synth --split eval)")
+    parser.add_argument("--synth", nargs="+", default=[], help="also score these synthetic eval splits (algt synth --split eval)")
     parser.add_argument("--json", default=None, help="write the scores here")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
@@ -128,9 +128,9 @@ def main() -> None:
     real = score_real_crops(model, postprocess, img_dir)
     print_table(f"{args.checkpoint}: real crops", {**real["crops"], **{f"mean {g}": m for g, m in real["means"].items()}})
     out = {"checkpoint": args.checkpoint, "crops": real["crops"], "means": real["means"]}
-    if args.synth:
-        out["synthetic"] = score_synthetic(model, postprocess, Path(args.synth))
-        print_table(f"synthetic split {args.synth}", {"pooled": out["synthetic"]})
+    for d in args.synth:
+        out.setdefault("synthetic", {})[d] = score_synthetic(model, postprocess, Path(d))
+        print_table(f"synthetic split {d}", {"pooled": out["synthetic"][d]})
     if args.figure:
         figure(real["graphs"], real["crops"], args.figure, args.title)
         print(f"figure -> {args.figure}")
