@@ -66,6 +66,27 @@ def median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def forward_levers(model: torch.nn.Module, crops: np.ndarray, rounds: int) -> None:
+    """ms per pose of the forward pass: contiguous vs channels-last weights, fp32 vs bf16, interleaved."""
+    images = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float().div(255.0)
+    variants = {"contiguous fp32": (torch.contiguous_format, False), "channels-last fp32": (torch.channels_last, False),
+                "channels-last bf16": (torch.channels_last, True)}
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for r in range(rounds + 1):  # round 0 warms each variant up
+        for name, (fmt, bf16) in variants.items():
+            model.to(memory_format=fmt)
+            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                t = time.perf_counter()
+                model(images)
+                if r:
+                    times[name].append(time.perf_counter() - t)
+    print(f"\nforward pass at batch {len(crops)}, {rounds} alternating rounds (median):")
+    base = statistics.median(times["contiguous fp32"])
+    for name, values in times.items():
+        ms = statistics.median(values)
+        print(f"  {name:<20} {ms * 1000 / len(crops):7.1f} ms/pose  ({base / ms:.2f}x contiguous fp32)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", required=True, help="a sample directory (its context crops are the poses' crops)")
@@ -74,6 +95,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--channels-last", action="store_true", help="the model's weights in channels-last order")
+    parser.add_argument("--levers", type=int, default=0, metavar="BATCH",
+                        help="also time the forward pass at this batch with the weights contiguous / channels-last "
+                             "/ channels-last under bf16, alternating (median over --repeats rounds)")
     parser.add_argument("--amp", choices=("none", "bf16"), default="none",
                         help="also time the forward pass under bf16 autocast and compare its outputs")
     args = parser.parse_args()
@@ -82,7 +106,7 @@ def main() -> None:
     driver, model = build_driver(args.checkpoint, device)
     if args.channels_last:
         model.to(memory_format=torch.channels_last)
-    contexts = load_contexts(args.data, max(args.batches))
+    contexts = load_contexts(args.data, max(args.batches + [args.levers]))
     poses = [(256.0, 256.0, 0.0)] * len(contexts)  # the driver reads the crops; poses only pass through
     print(f"torch {torch.__version__}, {args.threads} thread(s); "
           f"{'checkpoint ' + args.checkpoint if args.checkpoint else 'demo model, random weights'}"
@@ -111,6 +135,8 @@ def main() -> None:
                 worst[key] = max(worst.get(key, 0.0), float(diff.abs().max()))
             line += f" {half * 1000 / b:20.1f} |"
         print(line)
+    if args.levers:
+        forward_levers(model, contexts[: args.levers], args.repeats)
     if worst:
         print(f"bf16 vs float32: largest score difference {worst['pred_logits']:.4f}, "
               f"largest point difference {worst['pred_points']:.2f} ROI px")

@@ -12,9 +12,9 @@ the Hungarian matching, backward, clipping, fused AdamW; the model, optimizer an
 
 The levers' timed rounds alternate (``--rounds``), so a load on a shared machine hits all of them
 alike; the figures are medians over the rounds. Then inference ms per crop at batch 1 and 16,
-peak memory, and the FLOPs of one training step (forward + backward, ``torch.utils.flop_counter``)
+peak memory, and the FLOPs of one training step (3 x the forward pass's, ``torch.utils.flop_counter``)
 per second as a share of this CPU's float32 and bfloat16 matmul peaks (a 2048^3 matmul), measured
-in the same run (before and after the training rounds, the best of both).
+in the same run (before every round and after the last, the best of them).
 
   .venv/bin/python bench/bench_train.py                      # both configs, 2 threads
   .venv/bin/python bench/bench_train.py --configs configs/demo.yaml --levers base bf16 compile batch16
@@ -111,20 +111,24 @@ class Lever:
         return (time.perf_counter() - t) / n
 
     def train_flops(self) -> float:
-        """FLOPs of one training step (forward + backward) of this lever's batch."""
-        images, targets = next(self.batches)
+        """FLOPs of one training step of this lever's batch: 3 x the forward pass's (the backward pass
+        costs about twice the forward; an upper bound where stages are frozen). The counter's own
+        backward figure is not used: it counts a depthwise convolution's backward as a dense one's
+        (30x the forward on the demo's EfficientNet)."""
+        images, _ = next(self.batches)
         with FlopCounterMode(display=False) as counter:
-            self.criterion(self.model(images), targets)["loss"].backward()
-        self.optimizer.zero_grad(set_to_none=True)
-        return counter.get_total_flops()
+            self.model(images)
+        return 3 * counter.get_total_flops()
 
 
 def bench_config(path: Path, levers: list[str], steps: int, rounds: int) -> None:
     built = [Lever(name, path) for name in levers]
     for lever in built:
         lever.steps(2)  # warm-up (oneDNN primitives, allocator)
-    peak32, peak16 = matmul_peak_flops(torch.float32), matmul_peak_flops(torch.bfloat16)
-    for _ in range(rounds):
+    peak32, peak16 = 0.0, 0.0
+    for _ in range(rounds):  # the peaks between the rounds too: on a shared CPU the best moment counts
+        peak32 = max(peak32, matmul_peak_flops(torch.float32))
+        peak16 = max(peak16, matmul_peak_flops(torch.bfloat16))
         for lever in built:
             lever.times.append(lever.steps(steps))
     peak32 = max(peak32, matmul_peak_flops(torch.float32))
