@@ -171,7 +171,7 @@ def main() -> None:
     if len(fills) != len(args.sizes):
         raise SystemExit("give one --fill per --sizes")
     work = Path(args.workdir)
-    rows = []
+    rows, started = [], time.strftime("%Y%m%d-%H%M%S")
     header = ("| driver | size px | fill | km² | GT nodes | processes | tiles | nodes | wall s | CPU s | "
               "km²/CPU-h | km²/wall-h | peak RSS MB | per rank (tiles, CPU s, peak MB) |")
     print(header)
@@ -184,7 +184,7 @@ def main() -> None:
               f"{r['km2_per_wall_hour']:.2f} | {r['peak_rss_mb']:.0f} | {split} |", flush=True)
         rows.append({"driver": driver, "size": size, "fill": fill, "gt_nodes": gt_nodes,
                      "processes": processes, **r})
-        (work / "results.json").write_text(json.dumps(rows, indent=1))
+        (work / f"results-{started}.json").write_text(json.dumps(rows, indent=1))
 
     for size, fill in zip(args.sizes, fills):
         image, gt, gt_nodes = make_mosaic(work, size, fill)

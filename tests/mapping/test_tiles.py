@@ -122,6 +122,24 @@ def test_stitch_joins_each_lane_once_across_core_borders_and_corners():
         assert np.hypot(*(xy[0] - start[0])) < 20 and np.hypot(*(xy[-1] - np.asarray(start[1]))) < 20
 
 
+def test_stitch_keeps_a_lane_past_the_border_where_the_neighbour_missed_it():
+    plan = plan_tiles(1024, 512, 512, 256)  # core border x = 512; tile 0's window reaches x = 768
+    both = [((10, 100), (1014, 100))]
+    only_left = [((10, 300), (1014, 300)), ((1014, 400), (10, 400))]  # tile 1 did not map these two lanes
+    tiles = [_lane_tile_graph(plan, 0, both + only_left, 0.0), _lane_tile_graph(plan, 1, both, 5.0)]
+    graph, stats = stitch_tiles(plan, tiles)
+    assert stats.unmatched == 1 and stats.filled > 0  # the eastbound one, filled; the westbound enters
+    pieces = sorted((sorted(graph.nodes[n]["pos"][0] for n in c), graph.nodes[min(c)]["pos"][1])
+                    for c in nx.weakly_connected_components(graph))
+    assert len(pieces) == 3  # each lane in one piece: no gap at x = 512
+    (xs_both, _), (xs_east, _), (xs_west, _) = sorted(pieces, key=lambda piece: piece[1])
+    assert xs_both[0] < 20 and xs_both[-1] > 1000  # mapped on both sides: joined
+    assert xs_east[0] < 20 and 750 < xs_east[-1] < 768  # tile 0's lane kept to its window's end
+    assert xs_west[0] < 20 and 750 < xs_west[-1] < 768  # entering tile 0: kept from its window's edge on
+    steps = [np.hypot(*(graph.nodes[u]["pos"] - graph.nodes[v]["pos"])) for u, v in graph.edges]
+    assert max(steps) < 20 and all(d <= 1 for _, d in graph.out_degree()) and all(d <= 1 for _, d in graph.in_degree())
+
+
 @pytest.fixture(scope="module")
 def lanes_world(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiles")

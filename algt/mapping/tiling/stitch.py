@@ -8,13 +8,18 @@ halves of one lane crossing the border, mapped twice in the overlap. Joins, in o
 
 1. every exit ``u -> v`` is joined to a node ``w`` owned by another tile within ``join_radius`` px
    of ``v``, heading like the edge (within ``max_angle``) and ahead of ``u``: an entry of that tile
-   not yet joined first (the lane's first node on the other side), else the nearest such node;
-2. every entry ``p -> w`` left unjoined is joined from a node ``u`` of another tile within
-   ``join_radius`` of ``p`` that has no outgoing edge yet (a lane end left dangling by step 1)
-   with the same heading and ahead rules.
+   not yet joined first (the lane's first node on the other side), else the nearest such node.
+   Where the neighbour has no such node (it did not map the lane there), tile A's own nodes past
+   the border are kept (*filled*), one by one along its lane, until one of them meets a
+   neighbour's node (joined there) or A's lane ends;
+2. every entry ``p -> w`` left unjoined is joined from a node ``u`` of another tile near ``p``
+   that has no outgoing edge yet (a lane end left dangling by step 1) with the same heading and
+   ahead rules; where the other tile has no node there, B's nodes before the border are filled
+   backwards the same way.
 
-Each crossing is therefore linked once (no duplicate edge, no fork made by the stitch) and a lane
-mapped on both sides runs on across the border (no gap). Node ids follow the tile order and the
+Each crossing is therefore linked once (no duplicate edge, no fork made by the stitch; a lane is
+filled only where no other tile has a node within ``join_radius``) and a lane runs on across the
+border (no gap) when either side mapped it there. Node ids follow the tile order and the
 node order inside each tile, so the result does not depend on which process mapped which tile.
 """
 
@@ -68,14 +73,23 @@ class TileGraph:
 
 @dataclass
 class StitchStats:
-    """What the stitch did: border ``exits`` (edges leaving a core), how many were ``joined``, how
-    many entries were joined in the second pass (``joined_entries``), ``unmatched`` exits (a lane
-    the neighbour did not map: a gap of one edge)."""
+    """What the stitch did: border ``exits`` (edges leaving a core), how many were ``joined`` at
+    once, how many entries were joined in the second pass (``joined_entries``), ``unmatched``
+    exits (a lane the neighbour did not map there) and the nodes ``filled`` in for them."""
 
     exits: int = 0
     joined: int = 0
     joined_entries: int = 0
     unmatched: int = 0
+    filled: int = 0
+
+
+def _adjacency(edges: np.ndarray, n: int, side: int) -> list[list[int]]:
+    """Successors (``side`` 0) or predecessors (1) of each of ``n`` nodes."""
+    out: list[list[int]] = [[] for _ in range(n)]
+    for e in edges:
+        out[int(e[side])].append(int(e[1 - side]))
+    return out
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -89,14 +103,15 @@ def stitch_tiles(plan: TilePlan, tiles: list[TileGraph], join_radius: float = JO
     if len(tiles) != len(plan.tiles):
         raise ValueError(f"{len(tiles)} tile graphs for a plan of {len(plan.tiles)} tiles")
     cos_max = math.cos(max_angle)
-    pos, tile_of, direction = [], [], []
-    internal, exits, entries = [], [], []  # exits (u_global, v_pos, dir); entries (w_global, p_pos, dir)
+    pos, tile_of, direction, local_ids = [], [], [], []
+    internal, exits, entries = [], [], []  # exits (u global, tile, v local); entries (w global, tile, p local)
     start = 0
     for t, graph in enumerate(tiles):
         kept = plan.owner(graph.pos) == t if len(graph.pos) else np.zeros(0, dtype=bool)
         ids = np.full(len(graph.pos), -1, dtype=np.int64)
         ids[kept] = start + np.arange(int(kept.sum()))
         start += int(kept.sum())
+        local_ids.append(ids)
         pos.append(graph.pos[kept])
         direction.append(graph.directions()[kept])
         tile_of.append(np.full(int(kept.sum()), t, dtype=np.int64))
@@ -104,9 +119,9 @@ def stitch_tiles(plan: TilePlan, tiles: list[TileGraph], join_radius: float = JO
             if kept[u] and kept[v]:
                 internal.append((ids[u], ids[v]))
             elif kept[u]:
-                exits.append((ids[u], graph.pos[v], _unit(graph.pos[v] - graph.pos[u])))
+                exits.append((ids[u], t, int(v)))
             elif kept[v]:
-                entries.append((ids[v], graph.pos[u], _unit(graph.pos[v] - graph.pos[u])))
+                entries.append((ids[v], t, int(u)))
     pos, tile_of, direction = np.concatenate(pos), np.concatenate(tile_of), np.concatenate(direction)
     stats = StitchStats(exits=len(exits))
     edges = set(map(tuple, internal))
@@ -116,39 +131,87 @@ def stitch_tiles(plan: TilePlan, tiles: list[TileGraph], join_radius: float = JO
     entry_ids = {w for w, _, _ in entries}
     joined_into: set[int] = set()
     tree = cKDTree(pos) if len(pos) else None
+    filled_pos: list[np.ndarray] = []  # nodes a tile adds in a neighbour's core where that one mapped nothing
+    succ = [_adjacency(g.edges, len(g.pos), 0) for g in tiles]
+    pred = [_adjacency(g.edges, len(g.pos), 1) for g in tiles]
 
     def candidates(near: np.ndarray, d: np.ndarray, other_than: int, ref: np.ndarray, side: int) -> list[int]:
         """Nodes of tiles other than ``other_than`` within the radius of ``near``, nearest first,
         heading like ``d`` and ahead of ``ref`` (``side`` +1) or behind it (-1)."""
+        if tree is None:
+            return []
         found = tree.query_ball_point(near, join_radius)
         return [int(w) for w in sorted(found, key=lambda w: (float(np.hypot(*(pos[w] - near))), w))
                 if tile_of[w] != other_than and float(direction[w] @ d) >= cos_max
                 and side * float((pos[w] - ref) @ d) > 0]
 
-    for u, v_pos, d in exits:
-        if tree is None:
-            break
-        found = candidates(v_pos, d, tile_of[u], pos[u], +1)
-        fresh = [w for w in found if w in entry_ids and w not in joined_into]
-        w = (fresh or found or [None])[0]
-        if w is None:
-            stats.unmatched += 1
-            continue
-        if (u, w) not in edges:
-            edges.add((u, w))
-            out_degree[u] += 1
-        joined_into.add(w)
-        stats.joined += 1
-    for w, p_pos, d in entries:
+    filler_of: dict[tuple[int, int], int] = {}  # (tile, local node) -> its filler
+
+    def add_filler(t: int, x: int) -> int:
+        filled_pos.append(tiles[t].pos[x])
+        filler_of[t, x] = len(pos) + len(filled_pos) - 1
+        return filler_of[t, x]
+
+    def where(n: int) -> np.ndarray:
+        return pos[n] if n < len(pos) else filled_pos[n - len(pos)]
+
+    for u, t, v in exits:
+        g, prev, x = tiles[t], u, v
+        while True:  # along tile t's lane past its core border, until a node of the neighbour is met
+            d = _unit(g.pos[x] - where(prev))
+            found = candidates(g.pos[x], d, t, where(prev), +1)
+            fresh = [w for w in found if w in entry_ids and w not in joined_into]
+            w = (fresh or found or [None])[0]
+            if w is not None:
+                edges.add((prev, w))
+                joined_into.add(w)
+                stats.joined += int(prev == u)
+                break
+            if prev == u:
+                stats.unmatched += 1
+            if (t, x) in filler_of:  # another lane of t filled this one already (lanes merging)
+                edges.add((prev, filler_of[t, x]))
+                break
+            node = add_filler(t, x)
+            edges.add((prev, node))
+            nxt = succ[t][x]
+            if len(nxt) != 1 or local_ids[t][nxt[0]] >= 0:  # a branch, the end, or back in t's core
+                if len(nxt) == 1:
+                    edges.add((node, int(local_ids[t][nxt[0]])))
+                break
+            prev, x = node, nxt[0]
+    out_degree = np.zeros(len(pos) + len(filled_pos), dtype=np.int64)
+    for a, _ in edges:
+        out_degree[a] += 1
+    for w, t, p in entries:
         if w in joined_into:
             continue
-        dangling = [u for u in candidates(p_pos, d, tile_of[w], pos[w], -1) if out_degree[u] == 0]
-        if dangling:
-            u = dangling[0]
-            edges.add((u, w))
-            out_degree[u] += 1
-            joined_into.add(w)
-            stats.joined_entries += 1
+        g, nxt, x = tiles[t], w, p
+        while True:  # back along tile t's lane past its core border, until a lane end of the neighbour
+            d = _unit(where(nxt) - g.pos[x])
+            found = candidates(g.pos[x], d, t, where(nxt), -1)
+            if found:
+                dangling = [a for a in found if a < len(out_degree) and out_degree[a] == 0]
+                if dangling:
+                    edges.add((dangling[0], nxt))
+                    out_degree[dangling[0]] += 1
+                    stats.joined_entries += int(nxt == w)
+                break  # the neighbour mapped this lane here: nothing to fill
+            if (t, x) in filler_of:  # lanes splitting: filled from another entry already
+                edges.add((filler_of[t, x], nxt))
+                break
+            node = add_filler(t, x)
+            edges.add((node, nxt))
+            out_degree = np.append(out_degree, 1)
+            back = pred[t][x]
+            if len(back) != 1 or local_ids[t][back[0]] >= 0:
+                if len(back) == 1:
+                    edges.add((int(local_ids[t][back[0]]), node))
+                break
+            nxt, x = node, back[0]
+    if filled_pos:
+        pos = np.concatenate([pos, np.array(filled_pos).reshape(-1, 2)])
+    stats.filled = len(filled_pos)
     graph = nx.DiGraph()
     for i, p in enumerate(pos):
         graph.add_node(i, pos=p.copy())
