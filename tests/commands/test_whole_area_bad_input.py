@@ -42,6 +42,7 @@ from algt.data.synthetic.full import ANNOTATIONS_FILE, read_manifest, write_full
 from algt.fileio import directory_lock
 from algt.graph.io import load_benchmark_pickle
 from algt.mapping import MapConfig
+from algt.mapping.drive import MapRun
 from helpers_engine import TINY_MODEL, write_samples
 
 TILE = "austin_0_39178_3232"  # tile 0 of seed 0 (write_full_tiles)
@@ -127,6 +128,16 @@ def _with_ckpt(t, inputs):
     shutil.copy(inputs / "ckpt.pt", t / "ckpt.pt")
 
 
+_PATCHES: list = []  # what a row's setup patched, undone after the row
+
+
+@pytest.fixture(autouse=True)
+def _undo_patches():
+    yield
+    while _PATCHES:
+        _PATCHES.pop().undo()
+
+
 def _first_run(argv_template, then):
     """Run the map once (a state to resume), then ``then(t, inputs)`` changes something."""
     def setup(t, inputs):
@@ -159,8 +170,16 @@ def _edit_state(edit):
 
 
 def _state_dir(t, inputs):
+    """map-state.pkl is a directory: refused before the driving starts (driving here is an error)."""
     _image(t, inputs)
     (t / "m" / "map-state.pkl").mkdir(parents=True)
+    patch = pytest.MonkeyPatch()
+    _PATCHES.append(patch)
+
+    def drive(self, *args, **kwargs):
+        raise RuntimeError("the work started before the outputs were checked")
+
+    patch.setattr(MapRun, "run", drive)
 
 
 def _input_inside_out(name, source):
