@@ -30,6 +30,8 @@ def build_postprocess(model_cfg: dict, post_cfg: dict, p_min: float | None = Non
 def load_predictor(checkpoint: str, device, p_min: float | None = None, d_max: float | None = None):
     """Checkpoint (or ``algt export`` ONNX file, run on the CPU) -> (model in eval mode on
     ``device``, postprocess, resolved config)."""
+    import torch
+
     from algt import models
     from algt.checkpoint import config_section, load_checkpoint, load_weights
 
@@ -48,5 +50,7 @@ def load_predictor(checkpoint: str, device, p_min: float | None = None, d_max: f
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{checkpoint}: its model config cannot build a model ({type(exc).__name__}: {exc})") from exc
     load_weights(model, ckpt, checkpoint)
-    model.to(device).eval()
+    # channels-last weights: 1.4x faster CPU convolutions at batch 16, the same outputs up to float
+    # rounding (docs/performance.md)
+    model.to(device, memory_format=torch.channels_last).eval()
     return model, build_postprocess(model_cfg, post_cfg, p_min, d_max), cfg

@@ -95,3 +95,22 @@ def test_training_steps_are_deterministic(amp):
         return losses
 
     assert run() == run()
+
+
+def test_channels_last_inference_matches_contiguous():
+    """``load_predictor`` gives channels-last weights (faster CPU convolutions): the predictions are
+    the contiguous model's up to float rounding (scores 1e-5, points 1e-3 ROI px)."""
+    from algt.engine import predict_batch
+    from algt.models import build_postprocess
+
+    cfg = tiny("train.channels_last=false")
+    model, _, _ = build_training(cfg, torch.device("cpu"))
+    postprocess = build_postprocess(cfg)
+    images = torch.rand(2, 3, 512, 512, generator=torch.Generator().manual_seed(1))
+    plain = predict_batch(model, postprocess, images)
+    model.to(memory_format=torch.channels_last)
+    assert model.input_proj.weight.is_contiguous(memory_format=torch.channels_last)
+    fast = predict_batch(model, postprocess, images)
+    for a, b in zip(plain, fast):
+        assert abs(a["scores"] - b["scores"]).max() <= 1e-5
+        assert abs(a["points"] - b["points"]).max() <= 1e-3
