@@ -97,7 +97,7 @@ def _load_tile(path: Path, identity: dict, tile: Tile) -> tuple[TileGraph, float
 
 
 def _map_tile(image: WindowedImage, tile: Tile, drivers: TileDrivers, config: MapConfig) -> tuple[TileGraph, float]:
-    from algt.mapping import map_array  # the per-image engine (imported late: algt.mapping imports this package's users)
+    from algt.mapping import map_array  # the per-image engine (late: algt.mapping may import this module)
 
     t0 = time.perf_counter()
     driver = drivers.for_window(tile.window)
@@ -121,7 +121,7 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     other ranks. Arguments as :func:`algt.mapping.map_image`, plus ``tile_size`` (core px) and
     ``overlap`` (px each side); node positions are model px of the whole image (plus the tile id's
     offset in the Full-LGP pickle)."""
-    from algt.mapping import OUTPUT_FILES, default_tile_id
+    from algt.mapping import OUTPUT_FILES, _fingerprints, default_tile_id
     from algt.mapping.io import MODEL_GSD, write_full_lgp
     from algt.metrics.full import parse_tile_id
 
@@ -137,7 +137,8 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
         if config.merge_radius is None:  # resolved as the engine does, so that the identity is explicit
             config = replace(config, merge_radius=float(getattr(driver, "default_merge_radius", 6.0)))
         ident = {"image": str(Path(image_path).resolve()), "size": [image.width, image.height], "tile": tile,
-                 "tile_size": plan.tile_size, "overlap": plan.overlap, "config": asdict(config), **(identity or {})}
+                 "tile_size": plan.tile_size, "overlap": plan.overlap, "config": asdict(config), **(identity or {}),
+                 **_fingerprints(image_path, identity or {})}  # the same bytes, not only the same paths
         ident = json.loads(json.dumps(ident))  # as plan.json stores it (lists, not tuples)
         tiles_dir = make_directory(out_dir / TILES_DIR)
         plan_path = tiles_dir / "plan.json"
@@ -174,44 +175,67 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
         done["peak_rss_mb"] = round(_peak_rss_mb(), 1)
         ranks = distributed.all_gather_object(done)  # the barrier: every tile is written
         if rank != 0:
+            _leave_process_group()
             return None
-        graphs, tile_seconds = [], {}
-        for t in plan.tiles:
-            saved = _load_tile(_tile_path(out_dir, t), ident, t)
-            if saved is None:
-                raise RuntimeError(f"{_tile_path(out_dir, t)}: tile {t.index} was not written by its rank")
-            graphs.append(saved[0])
-            tile_seconds[t.index] = saved[1]
-        graph_img, stats = stitch_tiles(plan, graphs)
-        del graphs
-        graph_city = nx.DiGraph()
-        for n, pos in graph_img.nodes(data="pos"):
-            graph_city.add_node(n, pos=pos + np.array([ox, oy], dtype=np.float64))
-        graph_city.add_edges_from(graph_img.edges)
-        write_full_lgp(out_dir / OUTPUT_FILES["full_lgp"], graph_city, city, split, tile)
-        del graph_city
-        geodata = _write_geodata(out_dir, graph_img, image)
-        _write_overlay(out_dir / OUTPUT_FILES["overlay"], image, graph_img, gt_overlay)
-        summary = {
-            "image": str(image_path), "tile_id": tile, "city": city, "split": split,
-            "image_size_px": [int(v) for v in image.info.source_size], "model_size_px": [image.width, image.height],
-            "gsd_m_per_px": image.info.scale * MODEL_GSD, "georeferenced": image.info.transform is not None,
-            "crs": image.info.crs, "coordinate_frame": geodata.get("coordinate_frame"),
-            "area_km2": image.width * image.height * MODEL_GSD ** 2 / 1e6,
-            "tiling": {"tile_size": plan.tile_size, "overlap": plan.overlap, "grid": list(plan.grid),
-                       "tiles": len(plan.tiles), "ranks": world,
-                       "tiles_resumed": sum(len(r["resumed"]) for r in ranks),
-                       "per_rank": ranks, "tile_seconds": [round(tile_seconds[t.index], 3) for t in plan.tiles], "stitch": asdict(stats)},
-            "complete": True, "resumed": any(r["resumed"] for r in ranks),
-            "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),
-            "drive_seconds": round(sum(tile_seconds.values()), 3),
-            "seconds_this_call": round(time.perf_counter() - t0, 3), "peak_rss_mb": round(_peak_rss_mb(), 1),
-            "config": asdict(config), **(identity or {}),
-            "outputs": {**{k: v for k, v in OUTPUT_FILES.items() if k != "state"}, **geodata.get("files", {}),
-                        "tiles": TILES_DIR},
-        }
-        atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
-        return summary
+        try:
+            return _stitch_and_write(out_dir, image, plan, ident, ranks, tile, city, split, (ox, oy), config,
+                                     identity, gt_overlay, t0)
+        finally:
+            _leave_process_group()
+
+
+def _leave_process_group() -> None:
+    """Wait for rank 0's stitch, then end the process group: a process that exits with its gloo
+    group alive can abort ("terminate called without an active exception")."""
+    distributed.barrier()
+    distributed.cleanup()
+
+
+def _stitch_and_write(out_dir: Path, image: WindowedImage, plan: TilePlan, ident: dict, ranks: list, tile: str,
+                      city: str, split: str, offset: tuple[int, int], config: MapConfig, identity: dict | None,
+                      gt_overlay: nx.DiGraph | None, t0: float) -> dict:
+    """Rank 0: stitch the tiles written by every rank, write the outputs and the summary."""
+    from algt.mapping import OUTPUT_FILES
+    from algt.mapping.io import MODEL_GSD, write_full_lgp
+
+    ox, oy = offset
+    graphs, tile_seconds = [], {}
+    for t in plan.tiles:
+        saved = _load_tile(_tile_path(out_dir, t), ident, t)
+        if saved is None:
+            raise RuntimeError(f"{_tile_path(out_dir, t)}: tile {t.index} was not written by its rank")
+        graphs.append(saved[0])
+        tile_seconds[t.index] = saved[1]
+    graph_img, stats = stitch_tiles(plan, graphs)
+    del graphs
+    graph_city = nx.DiGraph()
+    for n, pos in graph_img.nodes(data="pos"):
+        graph_city.add_node(n, pos=pos + np.array([ox, oy], dtype=np.float64))
+    graph_city.add_edges_from(graph_img.edges)
+    write_full_lgp(out_dir / OUTPUT_FILES["full_lgp"], graph_city, city, split, tile)
+    del graph_city
+    geodata = _write_geodata(out_dir, graph_img, image)
+    _write_overlay(out_dir / OUTPUT_FILES["overlay"], image, graph_img, gt_overlay)
+    summary = {
+        "image": str(image.path), "tile_id": tile, "city": city, "split": split,
+        "image_size_px": [int(v) for v in image.info.source_size], "model_size_px": [image.width, image.height],
+        "gsd_m_per_px": image.info.scale * MODEL_GSD, "georeferenced": image.info.transform is not None,
+        "crs": image.info.crs, "coordinate_frame": geodata.get("coordinate_frame"),
+        "area_km2": image.width * image.height * MODEL_GSD ** 2 / 1e6,
+        "tiling": {"tile_size": plan.tile_size, "overlap": plan.overlap, "grid": list(plan.grid),
+                   "tiles": len(plan.tiles), "ranks": len(ranks),
+                   "tiles_resumed": sum(len(r["resumed"]) for r in ranks), "per_rank": ranks,
+                   "tile_seconds": [round(tile_seconds[t.index], 3) for t in plan.tiles], "stitch": asdict(stats)},
+        "complete": True, "resumed": any(r["resumed"] for r in ranks),
+        "nodes": graph_img.number_of_nodes(), "edges": graph_img.number_of_edges(),
+        "drive_seconds": round(sum(tile_seconds.values()), 3),
+        "seconds_this_call": round(time.perf_counter() - t0, 3), "peak_rss_mb": round(_peak_rss_mb(), 1),
+        "config": asdict(config), **(identity or {}),
+        "outputs": {**{k: v for k, v in OUTPUT_FILES.items() if k != "state"}, **geodata.get("files", {}),
+                    "tiles": TILES_DIR},
+    }
+    atomic_write(out_dir / OUTPUT_FILES["summary"], json.dumps(summary, indent=1))
+    return summary
 
 
 def _write_geodata(out_dir: Path, graph: nx.DiGraph, image: WindowedImage) -> dict:
