@@ -143,7 +143,7 @@ def _first_run(argv_template, then):
     def setup(t, inputs):
         _with_ckpt(t, inputs)
         assert _run(_fill(argv_template, t, inputs)) == 0
-        assert (t / "m" / "map-state.pkl").is_file()
+        assert (t / "m" / "map-state.pkl").is_file() or (t / "m" / "tiles" / "plan.json").is_file()
         return then(t, inputs)
     return setup
 
@@ -295,6 +295,8 @@ CASES = {
     # 2. resume checks the content, not the path
     "map-resume-image-replaced": (MAP + " --out {t}/m", 2, "map-state.pkl: a run with other inputs", [],
                                   _first_run(MAP + " --out {t}/m", _replace_image)),
+    "map-tiled-resume-image-replaced": (MAP + " --tile-size 256 --out {t}/m", 2, "plan.json: a run with other inputs",
+                                        [], _first_run(MAP + " --tile-size 256 --out {t}/m", _replace_image)),
     "map-resume-checkpoint-replaced": (MAP_MODEL + " --out {t}/m", 2, "map-state.pkl: a run with other inputs",
                                        [], _first_run(MAP_MODEL + " --out {t}/m", _replace_checkpoint)),
     # 3. every tensor of a checkpoint is checked
