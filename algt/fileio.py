@@ -213,8 +213,9 @@ def remove_stale_temporaries(*directories: str | os.PathLike) -> list[Path]:
 
 
 def file_fingerprint(path: str | os.PathLike) -> str:
-    """``"<size>:<sha256>"`` of a file's content (about 1 s per GB): what a resumed run checks its
-    inputs against, so that a file replaced at the same path is noticed."""
+    """``"<size>:<sha256>"`` of a file's whole content (one read; far less than mapping the
+    image): what a resumed run checks its inputs against, so that a file replaced at the same
+    path is noticed."""
     path = Path(path)
     try:
         with open(path, "rb") as fh:
