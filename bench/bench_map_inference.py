@@ -122,7 +122,8 @@ def main() -> None:
         total = median_time(lambda: driver.predict(crops, poses[:b]), args.repeats)
         with torch.inference_mode():
             forward = median_time(lambda: model(images), args.repeats)
-        line = f"| {b:5d} | {total * 1000 / b:15.1f} | {forward * 1000 / b:15.1f} | {(total - forward) * 1000 / b:23.1f} |"
+        post = total - forward
+        line = f"| {b:5d} | {total * 1000 / b:15.1f} | {forward * 1000 / b:15.1f} | {post * 1000 / b:23.1f} |"
         if args.amp == "bf16":
             with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
                 half = median_time(lambda: model(images), args.repeats)

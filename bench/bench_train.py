@@ -136,7 +136,8 @@ def bench_config(path: Path, levers: list[str], steps: int, rounds: int) -> None
     base = built[0]
     cfg = base.cfg
     params = sum(p.numel() for p in base.model.parameters())
-    print(f"\n== {path.relative_to(REPO) if path.is_relative_to(REPO) else path}  (backbone {cfg['model']['backbone']}, "
+    name = path.relative_to(REPO) if path.is_relative_to(REPO) else path
+    print(f"\n== {name}  (backbone {cfg['model']['backbone']}, "
           f"view {base.side} px, {params / 1e6:.1f} M parameters, stage '{base.stage['name']}', "
           f"channels_last {cfg['train']['channels_last']})")
     print(f"  matmul peak (2048^3, this run): float32 {peak32 / 1e9:.1f} GFLOP/s, bfloat16 {peak16 / 1e9:.1f} GFLOP/s")

@@ -110,7 +110,8 @@ def main() -> int:
     t0 = time.perf_counter()
     images, targets, contexts = synthetic_items(cfg, args.samples, device)
     print(f"  data: {args.samples} synthetic samples in {time.perf_counter() - t0:.1f} s")
-    cfg = {**cfg, "stages": stages, "train": {**cfg["train"], "warmup_steps": min(int(cfg["train"]["warmup_steps"]), 20)}}
+    warmup = min(int(cfg["train"]["warmup_steps"]), 20)
+    cfg = {**cfg, "stages": stages, "train": {**cfg["train"], "warmup_steps": warmup}}
     model, optimizer, scheduler = build_training(cfg, device)
     print(f"  model: {sum(p.numel() for p in model.parameters()) / 1e6:.1f} M parameters")
     if use_cuda:
