@@ -78,6 +78,10 @@ def add_arguments(parser) -> None:
                         help="consensus with a model that predicts lane masks (mask head or ego-lane "
                              "regressor): seeds, driven leaves and kept nodes need this lane probability, "
                              "the candidates' stitched context-lane masks (default 0.3; 0: off)")
+    parser.add_argument("--aggregation", default="merge", choices=("merge", "field"),  # MapConfig checks it too
+                        help="merge (default): the graph of the fused predictions; field: lanes traced along the "
+                             "accumulated evidence of every prediction (smooth, one way, each lane once, nodes every "
+                             "13 px; docs/mapping.md)")
     parser.add_argument("--merge-radius", type=float, default=None,
                         help="node fusion radius in px (default 10 with a model, whose predictions of one "
                              "lane from different poses lie a few px apart; 6 with --oracle)")
@@ -131,7 +135,7 @@ def run(args) -> int:
                        seeding=args.seeding or ("grid" if args.oracle else "consensus"),
                        seed_min_support=args.seed_min_support,
                        leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,
-                       lane_min_prob=args.lane_min_prob)
+                       lane_min_prob=args.lane_min_prob, aggregation=args.aggregation)
     if args.oracle:
         driver = OracleDriver(gt_image)
         identity = {"driver": "oracle", "gt": str(Path(args.gt).resolve())}

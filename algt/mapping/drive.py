@@ -70,7 +70,7 @@ __all__ = ["MapConfig", "Driver", "ModelDriver", "OracleDriver", "MapRun", "seed
 Pose = tuple[float, float, float]
 STATE_VERSION = 4
 SEEDING_RULES = ("consensus", "grid")
-AGGREGATION_RULES = ("field", "merge")
+MAP_AGGREGATION_RULES = ("merge", "field")
 
 
 @dataclass
@@ -106,8 +106,8 @@ class MapConfig:
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
             raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
-        if self.aggregation not in AGGREGATION_RULES:
-            raise ValueError(f"unknown aggregation {self.aggregation!r}; choose one of {AGGREGATION_RULES}")
+        if self.aggregation not in MAP_AGGREGATION_RULES:
+            raise ValueError(f"unknown aggregation {self.aggregation!r}; choose one of {MAP_AGGREGATION_RULES}")
         if isinstance(self.trace, dict):  # from a saved state or a summary
             self.trace = TraceConfig(**self.trace)
         for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "lane_min_prob"):  # fractions

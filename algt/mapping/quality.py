@@ -183,24 +183,37 @@ def _cross_links(pred: nx.DiGraph, gt: nx.DiGraph, p: np.ndarray, q: np.ndarray,
     index = {n: i for i, n in enumerate(gt_nodes)}
     roads = nx.Graph()  # the GT's lanes both ways, edge lengths in px
     roads.add_weighted_edges_from((u, v, float(np.hypot(*(gt_xy[index[u]] - gt_xy[index[v]])))) for u, v in gt.edges)
+    gt_heading = np.zeros(len(gt_nodes))
+    for i, n in enumerate(gt_nodes):
+        nxt = next(iter(gt.successors(n)), None)
+        a, b = (n, nxt) if nxt is not None else (next(iter(gt.predecessors(n)), n), n)
+        d = gt_xy[index[b]] - gt_xy[index[a]]
+        gt_heading[i] = math.atan2(d[1], d[0])
+
+    def snap(point, heading):
+        """The nearest GT node (within 2 radii) of a lane running like ``heading``."""
+        dist, idx = tree.query(point, k=min(8, len(gt_nodes)), distance_upper_bound=2 * radius)
+        for d, i in zip(np.atleast_1d(dist), np.atleast_1d(idx)):
+            if np.isfinite(d) and abs(float(_wrap(gt_heading[i] - heading))) < math.pi / 2:
+                return gt_nodes[i], float(d)
+        return None, math.inf
+
     cross = 0
     total = 0
     cache: dict = {}
     for i in np.nonzero(along)[0]:
         length = float(np.hypot(*(q[i] - p[i])))
-        du, iu = tree.query(p[i])
-        dv, iv = tree.query(q[i])
-        if du > 2 * radius or dv > 2 * radius:
+        heading = math.atan2(q[i][1] - p[i][1], q[i][0] - p[i][0])
+        a, du = snap(p[i], heading)
+        b, dv = snap(q[i], heading)
+        if a is None or b is None:
             continue
         total += 1
-        a, b = gt_nodes[iu], gt_nodes[iv]
         if a == b:
             continue
         limit = 3 * length + radius + du + dv
-        key = a
-        if key not in cache:
-            cache[key] = nx.single_source_dijkstra_path_length(roads, a, cutoff=limit + 60) if a in roads else {}
-        reach = cache[key]
-        if reach.get(b, math.inf) > limit:
+        if a not in cache:
+            cache[a] = nx.single_source_dijkstra_path_length(roads, a, cutoff=limit + 60) if a in roads else {}
+        if cache[a].get(b, math.inf) > limit:
             cross += 1
     return cross / total if total else float("nan")

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+from shapely.geometry import LineString
 
 from algt.mapping.field import LaneField
 
@@ -42,8 +43,8 @@ class TraceConfig:
     """Settings of :func:`trace_lane_graph` (px, votes, rad)."""
 
     step: float = 6.0
-    seed_strength: float = 2.0
-    stop_strength: float = 1.0
+    seed_strength: float = 0.6
+    stop_strength: float = 0.3
     claim_radius: float = 9.0
     claim_angle: float = 0.6
     join_radius: float = 4.0
@@ -52,6 +53,7 @@ class TraceConfig:
     max_turn: float = 0.3
     gap_steps: int = 2
     smooth_iterations: int = 3
+    spacing: float = 13.0
     min_length: float = 40.0
     max_lane_steps: int = 5000
 
@@ -99,9 +101,11 @@ class _Nodes:
         self.grid[(int(x // self.radius), int(y // self.radius))].remove(node)
 
     def near(self, x: float, y: float, heading: float, max_angle: float, lane: int = -1, order: int = 0,
-             min_gap: int = 8) -> int | None:
+             min_gap: int = 8, ahead: int = 0) -> int | None:
         """The nearest node within the radius whose direction is within ``max_angle`` of
-        ``heading``; nodes of ``lane`` count only ``min_gap`` or more steps away (a loop)."""
+        ``heading``; nodes of ``lane`` count only ``min_gap`` or more steps away (a loop);
+        ``ahead`` +1 / -1: only nodes not behind / not ahead of the point along ``heading``."""
+        c, s = math.cos(heading), math.sin(heading)
         cx, cy = int(x // self.radius), int(y // self.radius)
         best, best_d = None, self.radius
         for dx in (-1, 0, 1):
@@ -111,7 +115,10 @@ class _Nodes:
                         continue
                     if abs(float(_wrap(self.heading[node] - heading))) > max_angle:
                         continue
-                    d = math.hypot(self.xy[node][0] - x, self.xy[node][1] - y)
+                    ox, oy = self.xy[node][0] - x, self.xy[node][1] - y
+                    if ahead and ahead * (ox * c + oy * s) < -1.0:
+                        continue
+                    d = math.hypot(ox, oy)
                     if d <= best_d:
                         best, best_d = node, d
         return best
@@ -150,6 +157,7 @@ def trace_lane_graph(field: LaneField, config: TraceConfig | None = None) -> nx.
     graph.add_edges_from((u, v) for u, v in edges if u != v)
     _prune(graph, cfg.min_length)
     _smooth(graph, cfg.smooth_iterations)
+    _resample_lanes(graph, cfg.spacing)
     return nx.convert_node_labels_to_integers(graph, ordering="sorted")
 
 
@@ -189,7 +197,7 @@ def _follow(field: LaneField, nodes: _Nodes, p: np.ndarray, heading: float, sign
         h_field = field.direction(q[0], q[1], moved)
         h_new = float(_wrap(moved + 0.5 * _wrap(h_field - moved)))
         h = float(_wrap(h + np.clip(_wrap(h_new - h), -cfg.max_turn, cfg.max_turn)))
-        near = nodes.near(q[0], q[1], h, cfg.claim_angle, lane, sign * k)
+        near = nodes.near(q[0], q[1], h, cfg.claim_angle, lane, sign * k, ahead=sign)
         if near is not None:
             alongside += 1
             gap = math.hypot(nodes.xy[near][0] - q[0], nodes.xy[near][1] - q[1])
@@ -242,6 +250,60 @@ def _smooth(graph: nx.DiGraph, iterations: int) -> None:
         xy[rows] = 0.5 * xy[rows] + 0.25 * (xy[before] + xy[after])
     for n, i in index.items():
         graph.nodes[n]["pos"] = xy[i].copy()
+
+
+def _lane_chains(graph: nx.DiGraph) -> list[list]:
+    """The lanes between junctions and ends as node lists (first and last node a junction, an end
+    or, for a closed loop without junction, the same node)."""
+    inner = {n for n in graph.nodes if graph.in_degree(n) == 1 and graph.out_degree(n) == 1}
+    chains, done = [], set()
+    for start in graph.nodes:
+        if start in inner:
+            continue
+        for first in graph.successors(start):
+            chain = [start, first]
+            while chain[-1] in inner:
+                done.add(chain[-1])
+                chain.append(next(iter(graph.successors(chain[-1]))))
+            chains.append(chain)
+    for n in sorted(inner - done):
+        if n in done:
+            continue
+        chain = [n]
+        while True:
+            done.add(chain[-1])
+            chain.append(next(iter(graph.successors(chain[-1]))))
+            if chain[-1] == n:
+                break
+        chains.append(chain)
+    return chains
+
+
+def _resample_lanes(graph: nx.DiGraph, spacing: float) -> None:
+    """Redraw every lane between its junctions and ends with nodes at equal distances along it,
+    as near ``spacing`` px as its length allows (the ends stay). The benchmark's GEO and TOPO
+    densify each edge into points by its own length and walk that point graph, so their values
+    depend on the node spacing (the GT graph redrawn every 6 px scores TOPO 0.86 / 0.83 against
+    itself); a fixed spacing like the GT's keeps the lanes comparable."""
+    if spacing <= 0:
+        return
+    pos = nx.get_node_attributes(graph, "pos")
+    next_id = max(graph.nodes, default=-1) + 1
+    for chain in _lane_chains(graph):
+        line = LineString([tuple(pos[n][:2]) for n in chain])
+        count = max(int(round(line.length / spacing)), 1)
+        if len(chain) == count + 1 and chain[0] != chain[-1] and count == 1:
+            continue
+        graph.remove_nodes_from(chain[1:-1])
+        if chain[0] == chain[-1]:
+            count = max(count, 3)  # a loop keeps a shape
+        previous = chain[0]
+        for i in range(1, count):
+            point = line.interpolate(i * line.length / count)
+            graph.add_node(next_id, pos=np.array([point.x, point.y], dtype=np.float64))
+            graph.add_edge(previous, next_id)
+            previous, next_id = next_id, next_id + 1
+        graph.add_edge(previous, chain[-1])
 
 
 def _prune(graph: nx.DiGraph, min_length: float) -> None:
