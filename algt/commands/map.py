@@ -150,6 +150,8 @@ def run(args) -> int:
         driver = ModelDriver(model, postprocess, device)
         identity = {"driver": "model", "checkpoint": str(Path(args.checkpoint).resolve()),
                     "p_min": args.p_min, "d_max": args.d_max}
+        if args.gt:  # an input too: no output may replace it
+            identity["gt"] = str(Path(args.gt).resolve())
 
     columns = (TextColumn("map"), BarColumn(), TextColumn("{task.completed} poses, {task.fields[queued]} queued"),
                TimeElapsedColumn())

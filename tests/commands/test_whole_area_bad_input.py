@@ -319,6 +319,10 @@ CASES = {
                                      + " --out {t}/m", 2,
                                      "full_lgp.pickle: is also an input", ["m/overlay.png"],
                                      _input_inside_out("full_lgp.pickle", "gt.pickle")),
+    "map-model-gt-named-full-lgp-in-out": ("map {t}/img.png --checkpoint {ckpt.pt} --gt {t}/m/full_lgp.pickle "
+                                           "--tile-id " + TILE + " --out {t}/m", 2,
+                                           "full_lgp.pickle: is also an input", ["m/overlay.png"],
+                                           _input_inside_out("full_lgp.pickle", "gt.pickle")),
     "evaluate-json-is-a-fifo": ("evaluate {gt.pickle} {gt.pickle} --task full --json {t}/fifo", 2,
                                 "fifo: is a device, FIFO or socket", [], _fifo),
     "evaluate-json-through-symlink": ("evaluate {gt.pickle} {gt.pickle} --task full --json {t}/link.json --no-progress",
@@ -377,6 +381,7 @@ CASES = {
     "synth-resume-truncated-tile": ("synth --task full {t}/f --tiles 1 --size 512", 0, "", [], _damaged_synth_tile),
     # 11. one run per output directory
     "map-out-locked": (MAP + " --out {t}/m", 2, "m: is in use by another algt run", [], _locked),
+    "map-tiled-out-locked": (MAP + " --tile-size 256 --out {t}/m", 2, "m: is in use by another algt run", [], _locked),
     # 1. (the overlay's geometry, found before the work): a GT node shifted by 1e12, a huge tile offset
     "map-gt-node-shifted-1e12": (MAP.replace("{gt.pickle}", "{gt-far.pickle}") + " --out {t}/m", 2,
                                  "beyond +-2^31 px", ["m"], _image),

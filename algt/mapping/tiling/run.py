@@ -17,6 +17,7 @@ state of one tile) and, on rank 0 at the end, the stitched graph.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
@@ -29,7 +30,7 @@ import networkx as nx
 import numpy as np
 
 from algt import distributed
-from algt.fileio import atomic_write, make_directory, remove_stale_temporaries
+from algt.fileio import atomic_write, check_output_path, directory_lock, make_directory, remove_stale_temporaries
 from algt.graph.io import safe_load_pickle
 from algt.mapping.drive import MapConfig, OracleDriver
 from algt.mapping.tiling.plan import DEFAULT_OVERLAP, DEFAULT_TILE_SIZE, Tile, TilePlan, plan_tiles
@@ -129,7 +130,7 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     t0 = time.perf_counter()
     distributed.init_distributed("cpu")  # no-op when the command joined already or without torchrun
     rank, world = distributed.rank(), distributed.world_size()
-    with WindowedImage(image_path, gsd) as image:  # a bad image fails before anything is written
+    with WindowedImage(image_path, gsd) as image, contextlib.ExitStack() as lock:  # a bad image fails first
         plan = plan_tiles(image.width, image.height, tile_size, overlap)
         tile = tile or default_tile_id(image_path)
         city, _, ox, oy = parse_tile_id(tile)
@@ -140,6 +141,12 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
                  "tile_size": plan.tile_size, "overlap": plan.overlap, "config": asdict(config), **(identity or {}),
                  **_fingerprints(image_path, identity or {})}  # the same bytes, not only the same paths
         ident = json.loads(json.dumps(ident))  # as plan.json stores it (lists, not tuples)
+        inputs = [image_path, (identity or {}).get("checkpoint"), (identity or {}).get("gt")]
+        for name in OUTPUT_FILES.values():
+            check_output_path(out_dir / name, inputs)  # before any work, as map_image
+        if rank == 0:  # one run per output directory (rank 0 holds the lock; the others wait for its plan)
+            make_directory(out_dir)
+            lock.enter_context(directory_lock(out_dir))
         tiles_dir = make_directory(out_dir / TILES_DIR)
         plan_path = tiles_dir / "plan.json"
         if plan_path.is_file() and json.loads(plan_path.read_text()).get("identity") != ident:
