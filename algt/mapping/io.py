@@ -129,8 +129,15 @@ def _read_geotiff(path: Path, gsd: float | None):
                 t, crs = src.transform, src.crs
     except RasterioIOError as exc:
         raise ValueError(f"{path}: not a readable image (PNG, JPEG or TIFF): {exc}") from exc
+    return (rgb, *georeference(t, crs, path, gsd))
+
+
+def georeference(t, crs, path, gsd: float | None):
+    """``(transform, crs, gsd)`` of a raster's rasterio ``Affine`` ``t`` and ``CRS`` (None: not
+    georeferenced, plain pixels): north-up with square pixels, the resolution from the transform
+    in the CRS's linear unit unless ``gsd`` is given; a geographic CRS needs ``gsd``."""
     if crs is None:
-        return rgb, None, None, gsd
+        return None, None, gsd
     if t.b != 0 or t.d != 0:
         raise ValueError(f"{path}: rotated or sheared GeoTIFF (transform {tuple(t)[:6]}): "
                          "warp it north-up first (e.g. gdalwarp)")
@@ -143,7 +150,7 @@ def _read_geotiff(path: Path, gsd: float | None):
                              "with --gsd, or reproject to a metric CRS")
         unit, to_metres = crs.linear_units_factor
         gsd = float(abs(t.a) * to_metres)
-    return rgb, (t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), gsd
+    return (t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), gsd
 
 
 def load_aerial_image(path: str | os.PathLike, gsd: float | None = None) -> AerialImage:

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from algt.mapping.io import MODEL_GSD, AerialImage, image_size, load_aerial_image
+from algt.mapping.io import MODEL_GSD, AerialImage, georeference, image_size, load_aerial_image
 
 __all__ = ["WindowedImage", "open_windowed", "model_size"]
 
@@ -36,23 +36,8 @@ def _checked_gsd(gsd: float | None, path: Path) -> float:
 
 
 def _georeference(src, path: Path, gsd: float | None):
-    """``(transform, crs, gsd)`` of an open rasterio dataset, with the checks of
-    :func:`algt.mapping.io.load_aerial_image` (north-up, square pixels, metric CRS or ``gsd``)."""
-    t, crs = src.transform, src.crs
-    if crs is None:
-        return None, None, gsd
-    if t.b != 0 or t.d != 0:
-        raise ValueError(f"{path}: rotated or sheared GeoTIFF (transform {tuple(t)[:6]}): "
-                         "warp it north-up first (e.g. gdalwarp)")
-    if not math.isclose(abs(t.a), abs(t.e), rel_tol=1e-6):
-        raise ValueError(f"{path}: pixels are not square ({abs(t.a)} x {abs(t.e)} CRS units): "
-                         "resample it to square pixels first")
-    if gsd is None:
-        if crs.is_geographic:
-            raise ValueError(f"{path}: the CRS {crs} is geographic (degrees): give the resolution "
-                             "with --gsd, or reproject to a metric CRS")
-        gsd = float(abs(t.a) * crs.linear_units_factor[1])
-    return (t.a, t.b, t.c, t.d, t.e, t.f), crs.to_string(), gsd
+    """``(transform, crs, gsd)`` of an open rasterio dataset, checked as a whole image is."""
+    return georeference(src.transform, src.crs, path, gsd)
 
 
 class WindowedImage:
