@@ -25,16 +25,17 @@ import math
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from algt.data.extract import ego_affine, graph_to_frame, warp_window, array_reader  # noqa: E402
+from algt.data.extract import array_reader, ego_affine, warp_window  # noqa: E402
+from algt.graph import wrap_angle  # noqa: E402
 from algt.graph.io import safe_load_pickle  # noqa: E402
 from algt.mapping import MapConfig, ModelDriver, OracleDriver, gt_in_image_pixels  # noqa: E402
 from algt.mapping.drive import MapRun  # noqa: E402
+from algt.mapping.graph import GlobalGraph  # noqa: E402
 from algt.mapping.gt import lane_points, load_tile_gt  # noqa: E402
 from algt.mapping.io import load_aerial_image  # noqa: E402
 from algt.mapping.quality import map_quality  # noqa: E402
@@ -53,7 +54,7 @@ def off_lane_share(poses, tree: cKDTree, lane_heading: np.ndarray, radius: float
         return float("nan")
     off = 0
     for (x, y, h), found in zip(poses, tree.query_ball_point([p[:2] for p in poses], radius)):
-        diff = np.abs((lane_heading[found] - h + math.pi) % (2 * math.pi) - math.pi) if found else np.zeros(0)
+        diff = np.abs(wrap_angle(lane_heading[found] - h)) if found else np.zeros(0)
         off += not bool(np.any(diff < math.pi / 4))
     return off / len(poses)
 
@@ -111,7 +112,7 @@ def main() -> None:
         print(f"  per pose ({s['poses']} on a lane): GEO {s['geo_precision']:.3f} / {s['geo_recall']:.3f}, "
               f"TOPO {s['topo_precision']:.3f} / {s['topo_recall']:.3f}, APLS {s['apls']:.3f}")
     run = MapRun(image, OracleDriver(gt), config)  # only to rebuild the graphs from the saved state
-    run.__dict__.update(graph=run.graph.from_state(state["graph"]), evidence=list(state["evidence"]))
+    run.graph, run.evidence = GlobalGraph.from_state(state["graph"]), list(state["evidence"])
     if state["support"] is not None:
         from algt.mapping.support import LaneSupport
 

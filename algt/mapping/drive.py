@@ -57,7 +57,7 @@ from algt.data.extract import (
     warp_window,
 )
 from algt.data.view import view_extent
-from algt.graph import CONTEXT_SIZE, ROI_OFFSET
+from algt.graph import CONTEXT_SIZE, ROI_OFFSET, wrap_angle
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle
 from algt.mapping.field import LaneField
@@ -190,7 +190,7 @@ class OracleDriver:
             dist, idx = self.tree.query([x, y], k=16, distance_upper_bound=self.snap_radius)
             start = None
             for d, i in zip(np.atleast_1d(dist), np.atleast_1d(idx)):
-                if np.isfinite(d) and abs(_wrap(self.heading[i] - h)) < self.max_angle:
+                if np.isfinite(d) and abs(wrap_angle(self.heading[i] - h)) < self.max_angle:
                     start = self.nodes[i]
                     break
             if start is None:
@@ -208,9 +208,6 @@ def _edge_array(graph: nx.DiGraph) -> np.ndarray:
     out = [(*pos[u][:2], *pos[v][:2]) for u, v in graph.edges]
     return np.asarray(out, dtype=np.float32).reshape(-1, 4)
 
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _roi_affine(pose: Pose) -> np.ndarray:
@@ -320,7 +317,7 @@ class MapRun:
                 for k in self._driven_grid.get((cx + dx, cy + dy), ()):
                     x, y, h = self.driven[k]
                     if math.hypot(x - pose[0], y - pose[1]) <= self.config.revisit_radius and \
-                            abs(_wrap(h - pose[2])) < self.config.revisit_angle:
+                            abs(wrap_angle(h - pose[2])) < self.config.revisit_angle:
                         return True
         return False
 

@@ -27,15 +27,13 @@ import networkx as nx
 import numpy as np
 from scipy.spatial import cKDTree
 
+from algt.graph import wrap_angle
 from algt.mapping.gt import lane_points
 
 __all__ = ["map_quality", "lane_chains", "jitter", "junction_counts"]
 
 METRES_PER_PX = 0.15
 
-
-def _wrap(a):
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 def _edges(graph: nx.DiGraph) -> tuple[np.ndarray, np.ndarray]:
@@ -77,15 +75,15 @@ def jitter(graph: nx.DiGraph) -> float:
     """Mean absolute turning angle at the nodes inside lanes (one edge in, one out), in degrees per
     10 px of lane; NaN without such nodes."""
     pos = nx.get_node_attributes(graph, "pos")
-    turn, length = 0.0, 0.0
+    turn = 0.0
     for n in graph.nodes:
         if graph.in_degree(n) == 1 and graph.out_degree(n) == 1:
             u, v = next(iter(graph.predecessors(n))), next(iter(graph.successors(n)))
             a, b = pos[n] - pos[u], pos[v] - pos[n]
-            turn += abs(float(_wrap(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))))
+            turn += abs(float(wrap_angle(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))))
     p, q = _edges(graph)
     length = float(np.hypot(*(q - p).T).sum()) if len(p) else 0.0
-    return math.degrees(turn) / length * 10.0 if length > 0 and turn >= 0 and graph.number_of_nodes() else float("nan")
+    return math.degrees(turn) / length * 10.0 if length > 0 else float("nan")
 
 
 def junction_counts(graph: nx.DiGraph) -> dict[str, float]:
@@ -120,7 +118,7 @@ def map_quality(pred: nx.DiGraph, gt: nx.DiGraph, lane_radius: float = 10.0, ste
     mid, heading = (p + q) / 2, np.arctan2(q[:, 1] - p[:, 1], q[:, 0] - p[:, 0])
     near = tree.query_ball_point(mid, lane_radius)
     off = np.array([not found for found in near])
-    along = np.array([bool(found) and bool(np.any(np.abs(_wrap(lane_heading[found] - h)) < math.pi / 2))
+    along = np.array([bool(found) and bool(np.any(np.abs(wrap_angle(lane_heading[found] - h)) < math.pi / 2))
                       for found, h in zip(near, heading)])
     out["off_lane"] = float(off.mean())
     out["wrong_way"] = float((~off & ~along).mean())
@@ -163,7 +161,7 @@ def _duplicated(pred: nx.DiGraph, lane_xy: np.ndarray, lane_heading: np.ndarray,
     for found, (x, y), h in zip(tree.query_ball_point(lane_xy, radius), lane_xy, lane_heading):
         if len(found) < 2:
             continue
-        ok = np.asarray(found)[np.abs(_wrap(head[found] - h)) < math.pi / 4]
+        ok = np.asarray(found)[np.abs(wrap_angle(head[found] - h)) < math.pi / 4]
         lanes = set(cid[ok].tolist())
         if len(lanes) < 2:
             continue
@@ -194,7 +192,7 @@ def _cross_links(pred: nx.DiGraph, gt: nx.DiGraph, p: np.ndarray, q: np.ndarray,
         """The nearest GT node (within 2 radii) of a lane running like ``heading``."""
         dist, idx = tree.query(point, k=min(8, len(gt_nodes)), distance_upper_bound=2 * radius)
         for d, i in zip(np.atleast_1d(dist), np.atleast_1d(idx)):
-            if np.isfinite(d) and abs(float(_wrap(gt_heading[i] - heading))) < math.pi / 2:
+            if np.isfinite(d) and abs(float(wrap_angle(gt_heading[i] - heading))) < math.pi / 2:
                 return gt_nodes[i], float(d)
         return None, math.inf
 

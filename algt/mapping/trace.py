@@ -33,6 +33,7 @@ import networkx as nx
 import numpy as np
 from shapely.geometry import LineString
 
+from algt.graph import wrap_angle
 from algt.mapping.field import LaneField
 
 __all__ = ["TraceConfig", "trace_lane_graph"]
@@ -70,9 +71,6 @@ class TraceConfig:
             raise ValueError(f"trace stop_strength ({self.stop_strength}) must not exceed seed_strength "
                              f"({self.seed_strength})")
 
-
-def _wrap(a):
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 class _Nodes:
@@ -113,7 +111,7 @@ class _Nodes:
                 for node in self.grid.get((cx + dx, cy + dy), ()):
                     if self.lane[node] == lane and abs(self.order[node] - order) < min_gap:
                         continue
-                    if abs(float(_wrap(self.heading[node] - heading))) > max_angle:
+                    if abs(float(wrap_angle(self.heading[node] - heading))) > max_angle:
                         continue
                     ox, oy = self.xy[node][0] - x, self.xy[node][1] - y
                     if ahead and ahead * (ox * c + oy * s) < -1.0:
@@ -195,8 +193,8 @@ def _follow(field: LaneField, nodes: _Nodes, p: np.ndarray, heading: float, sign
         d = q - cur
         moved = math.atan2(d[1], d[0]) + (0.0 if sign > 0 else math.pi)
         h_field = field.direction(q[0], q[1], moved)
-        h_new = float(_wrap(moved + 0.5 * _wrap(h_field - moved)))
-        h = float(_wrap(h + np.clip(_wrap(h_new - h), -cfg.max_turn, cfg.max_turn)))
+        h_new = float(wrap_angle(moved + 0.5 * wrap_angle(h_field - moved)))
+        h = float(wrap_angle(h + np.clip(wrap_angle(h_new - h), -cfg.max_turn, cfg.max_turn)))
         near = nodes.near(q[0], q[1], h, cfg.claim_angle, lane, sign * k, ahead=sign)
         if near is not None:
             alongside += 1

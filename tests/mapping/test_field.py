@@ -2,11 +2,11 @@
 
 import math
 
-import networkx as nx
 import numpy as np
 import pytest
 
 from algt.mapping.field import LaneField
+from helpers_graphs import path_graph
 
 
 def _lane(field: LaneField, y: float, copies: int = 1, x0: float = 20.0, x1: float = 180.0) -> None:
@@ -28,7 +28,7 @@ def test_one_prediction_gives_about_one_vote_on_its_line_and_none_across_or_agai
 def test_votes_add_up_and_the_ridge_and_direction_are_found():
     field = LaneField(200, 100)
     _lane(field, 40.0, copies=3)
-    field.add_graph(_graph([(20, 43.0), (180, 43.0)]))  # one more, 3 px off
+    field.add_graph(path_graph([(20, 43.0), (180, 43.0)]))  # one more, 3 px off
     field.finalize()
     assert 2.6 < field.strength(np.array([[100.0, 40.5]]), 0.0)[0] < 3.6  # 3 on the line, a part of the 4th
     x, y = field.ridge(100.0, 47.0, 0.0, search=8)
@@ -56,10 +56,3 @@ def test_finalized_field_takes_no_more_votes_and_bad_settings_are_refused():
     with pytest.raises(ValueError):
         LaneField(50, 50, cell=0)
 
-
-def _graph(points):
-    g = nx.DiGraph()
-    for i, p in enumerate(points):
-        g.add_node(i, pos=np.asarray(p, dtype=np.float64))
-    g.add_edges_from((i, i + 1) for i in range(len(points) - 1))
-    return g

@@ -23,31 +23,26 @@ from algt.mapping.io import load_aerial_image
 from algt.metrics import graph_arrays
 from algt.metrics.full import evaluate_full_arrays
 from helpers_engine import TINY_MODEL
+from helpers_graphs import path_graph
 
 
-def _path(points):
-    g = nx.DiGraph()
-    for i, p in enumerate(points):
-        g.add_node(i, pos=np.array(p, dtype=np.float64))
-    g.add_edges_from((i, i + 1) for i in range(len(points) - 1))
-    return g
 
 
 def test_global_graph_fuses_within_radius_and_keeps_direction():
     g = GlobalGraph(merge_radius=6.0)
-    g.merge(_path([(0, 0), (13, 0), (26, 0)]))
-    mapping = g.merge(_path([(13, 2), (26, 2), (39, 2)]))  # overlaps the first path's end
+    g.merge(path_graph([(0, 0), (13, 0), (26, 0)]))
+    mapping = g.merge(path_graph([(13, 2), (26, 2), (39, 2)]))  # overlaps the first path's end
     assert g.num_nodes == 4
     assert np.allclose(g.positions()[1], [13, 1]) and np.allclose(g.positions()[2], [26, 1])
     assert sorted(g.edges) == [(0, 1), (1, 2), (2, 3)] and mapping[0] == 1
     assert g.leaves() == [3]
-    g.merge(_path([(50, 0), (50, 0.5)]))  # a node never fuses with another of the same merge
+    g.merge(path_graph([(50, 0), (50, 0.5)]))  # a node never fuses with another of the same merge
     assert g.num_nodes == 6
     assert g.covered(13, 0, 0.0, 8.0, 0.5) and not g.covered(13, 0, math.pi, 8.0, 0.5)
     end = GlobalGraph(merge_radius=6.0)
-    end.merge(_path([(0, 0), (13, 0)]))  # at its leaf the lane is mapped only behind the pose: go on
+    end.merge(path_graph([(0, 0), (13, 0)]))  # at its leaf the lane is mapped only behind the pose: go on
     assert not end.covered(13, 0, 0.0, 16.0, 0.5) and end.covered(-2, 0, 0.0, 16.0, 0.5)
-    crossing = g.merge(_path([(13, -13), (13, 1), (13, 15)]))  # crosses node 1 at 90 degrees
+    crossing = g.merge(path_graph([(13, -13), (13, 1), (13, 15)]))  # crosses node 1 at 90 degrees
     assert crossing[1] != 1 and g.num_nodes == 9  # lanes crossing in a junction stay apart
     h = GlobalGraph.from_state(pickle.loads(pickle.dumps(g.state())))
     assert sorted(h.edges) == sorted(g.edges) and np.allclose(h.positions(), g.positions())

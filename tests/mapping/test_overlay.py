@@ -9,6 +9,7 @@ import numpy as np
 
 from algt.mapping.io import write_overlay
 from algt.mapping.overlay import clip_segment, nice_length
+from helpers_graphs import path_graph
 
 
 def _is(pixels: np.ndarray, colour) -> np.ndarray:
@@ -16,19 +17,13 @@ def _is(pixels: np.ndarray, colour) -> np.ndarray:
     return (np.abs(pixels.astype(int) - colour) < 80).all(axis=-1)
 
 
-def _path(points):
-    g = nx.DiGraph()
-    for i, p in enumerate(points):
-        g.add_node(i, pos=np.array(p, dtype=np.float64))
-    g.add_edges_from((i, i + 1) for i in range(len(points) - 1))
-    return g
 
 
 def test_a_large_image_is_downscaled_before_any_copy(tmp_path):
     """A float32 copy of a 3000 x 4000 image is 144 MB, a uint8 one 36 MB; the canvas of
     max_side 400 is 0.4 MB: the overlay must allocate about the canvas."""
     rgb = np.full((3000, 4000, 3), 200, np.uint8)
-    graph = _path([(100, 100), (3900, 2900)])
+    graph = path_graph([(100, 100), (3900, 2900)])
     tracemalloc.start()
     try:
         write_overlay(tmp_path / "o.png", rgb, graph, max_side=400)
@@ -41,9 +36,9 @@ def test_a_large_image_is_downscaled_before_any_copy(tmp_path):
 
 def test_geometry_far_off_the_image_is_clipped_or_skipped(tmp_path):
     rgb = np.zeros((200, 300, 3), np.uint8)
-    far = _path([(1e12, 1e12), (1e12 + 50, 1e12)])  # GT shifted by 1e12 (int overflow in OpenCV)
-    across = _path([(-1e9, 100.0), (1e9, 100.0)])  # a line through the image from far outside
-    bad = _path([(np.nan, 0.0), (10.0, 10.0), (np.inf, 5.0)])
+    far = path_graph([(1e12, 1e12), (1e12 + 50, 1e12)])  # GT shifted by 1e12 (int overflow in OpenCV)
+    across = path_graph([(-1e9, 100.0), (1e9, 100.0)])  # a line through the image from far outside
+    bad = path_graph([(np.nan, 0.0), (10.0, 10.0), (np.inf, 5.0)])
     write_overlay(tmp_path / "o.png", rgb, nx.union(across, bad, rename=("a", "b")), gt=far)
     canvas = cv2.cvtColor(cv2.imread(str(tmp_path / "o.png")), cv2.COLOR_BGR2RGB)
     row = canvas[100, 60:240]
@@ -55,7 +50,7 @@ def test_geometry_far_off_the_image_is_clipped_or_skipped(tmp_path):
 
 def test_legend_and_scale_bar(tmp_path):
     rgb = np.zeros((512, 512, 3), np.uint8)
-    write_overlay(tmp_path / "o.png", rgb, nx.DiGraph(), gt=_path([(400, 400), (450, 400)]))
+    write_overlay(tmp_path / "o.png", rgb, nx.DiGraph(), gt=path_graph([(400, 400), (450, 400)]))
     canvas = cv2.cvtColor(cv2.imread(str(tmp_path / "o.png")), cv2.COLOR_BGR2RGB)
     legend = canvas[:80, :300]
     assert _is(legend, (0, 255, 255)).sum() > 20  # the prediction's sample arrow
