@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["DEVICE_CHOICES", "select_device"]
 
@@ -12,6 +15,8 @@ DEVICE_CHOICES = ("auto", "cpu", "cuda")
 def select_device(choice: str = "auto", index: int = 0) -> torch.device:
     """``auto``: CUDA device ``index`` when a GPU is present, else the CPU; ``cpu``; ``cuda``
     (a ValueError when no GPU is present). ``index``: the GPU of this process (torchrun's local rank)."""
+    import torch  # here, not at the top: the commands' parsers take DEVICE_CHOICES without loading torch
+
     if choice not in DEVICE_CHOICES:
         raise ValueError(f"unknown device {choice!r}; choose one of {', '.join(DEVICE_CHOICES)}")
     if choice == "cuda" and not torch.cuda.is_available():

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+from pathlib import Path
+
+from algt.device import DEVICE_CHOICES, select_device
+
 HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoPackage/overlay"
 DESCRIPTION = """\
 Drives the successor model over IMAGE (any size; resampled to the model's 0.15 m/px): each
@@ -49,7 +55,32 @@ examples:
 """
 
 
+class _MapHelp(argparse.RawDescriptionHelpFormatter):
+    """``algt map --help`` with the mapping code's own defaults and rules filled in (``%(default)s``
+    of a MapConfig setting, ``%(NAME)s`` of the names below). The flags of MapConfig settings
+    default to None, MapConfig's value (:func:`algt.mapping.map_config`): reading the defaults
+    when the parser is built would import the mapping code (numba, scipy, cv2: about a second)
+    into every algt command."""
+
+    def _get_help_string(self, action) -> str:  # the hook of argparse.ArgumentDefaultsHelpFormatter
+        from algt.mapping import MapConfig, ModelDriver, OracleDriver  # only when the help is printed
+        from algt.mapping.drive import MAP_AGGREGATION_RULES, SEEDING_RULES
+        from algt.mapping.pipeline import ORACLE_SEEDING
+
+        values = {"model_merge_radius": ModelDriver.default_merge_radius, "oracle_seeding": ORACLE_SEEDING,
+                  "oracle_merge_radius": OracleDriver.default_merge_radius, "seeding_rules": " or ".join(SEEDING_RULES),
+                  "aggregation_rules": " or ".join(MAP_AGGREGATION_RULES)}
+        defaults = {f.name: f.default for f in dataclasses.fields(MapConfig)}
+        if action.default is None and action.dest in defaults:
+            values["default"] = defaults[action.dest]
+        text = action.help or ""
+        for name, value in values.items():
+            text = text.replace(f"%({name})s", str(value))
+        return text
+
+
 def add_arguments(parser) -> None:
+    parser.formatter_class = _MapHelp
     parser.add_argument("image", help="aerial image (PNG, JPEG, TIFF or GeoTIFF)")
     parser.add_argument("--checkpoint", default=None, help="checkpoint written by 'algt train'")
     parser.add_argument("--oracle", action="store_true", help="drive with the GT successor graphs of --gt")
@@ -59,34 +90,37 @@ def add_arguments(parser) -> None:
     parser.add_argument("--gsd", type=float, default=None, help="metres per pixel of IMAGE (default 0.15)")
     parser.add_argument("--tile-id", default=None, help="Full-LGP tile id city_i_X_Y (default: from the name)")
     parser.add_argument("--split", default="eval", help="split key of the Full-LGP pickle (default eval)")
-    parser.add_argument("--max-poses", type=int, default=20000, help="pose budget (default 20000)")
-    parser.add_argument("--seed-spacing", type=int, default=96, help="seed grid spacing in px (default 96)")
-    parser.add_argument("--seed-headings", type=int, default=8, help="headings per seed (default 8)")
-    parser.add_argument("--seeding", default=None, choices=("consensus", "grid"),
-                        help="consensus (the default with --checkpoint): the grid poses only vote; seeds where "
-                             "their predictions agree, leaves and paths kept while they agree. grid (the default "
-                             "with --oracle, which predicts nothing off the lanes): every grid pose is a seed")
-    parser.add_argument("--seed-min-support", type=float, default=0.065,
+    # MapConfig's settings: None is MapConfig's default, which MapConfig also checks
+    parser.add_argument("--max-poses", type=int, help="pose budget (default %(default)s)")
+    parser.add_argument("--seed-spacing", type=int, help="seed grid spacing in px (default %(default)s)")
+    parser.add_argument("--seed-headings", type=int, help="headings per seed (default %(default)s)")
+    parser.add_argument("--seeding", metavar="RULE",
+                        help="%(seeding_rules)s; consensus: the grid poses only vote; seeds where their predictions "
+                             "agree, leaves and paths kept while they agree. grid: every grid pose is a seed. "
+                             "Default: %(default)s with --checkpoint, %(oracle_seeding)s with --oracle (which "
+                             "predicts nothing off the lanes)")
+    parser.add_argument("--seed-min-support", type=float,
                         help="consensus: lane support of a seed (the fraction of the grid poses seeing a place "
-                             "that predict a lane through it in that direction; default 0.065)")
-    parser.add_argument("--leaf-min-support", type=float, default=0.05,
-                        help="consensus: lane support a leaf needs to be driven on (default 0.05)")
-    parser.add_argument("--keep-min-support", type=float, default=0.01,
+                             "that predict a lane through it in that direction; default %(default)s)")
+    parser.add_argument("--leaf-min-support", type=float,
+                        help="consensus: lane support a leaf needs to be driven on (default %(default)s)")
+    parser.add_argument("--keep-min-support", type=float,
                         help="consensus: a predicted path is cut where its support drops below this "
-                             "(default 0.01; 0: no support cut)")
-    parser.add_argument("--lane-min-prob", type=float, default=0.3,
+                             "(default %(default)s; 0: no support cut)")
+    parser.add_argument("--lane-min-prob", type=float,
                         help="consensus with a model that predicts lane masks (mask head or ego-lane "
                              "regressor): seeds, driven leaves and kept nodes need this lane probability, "
-                             "the candidates' stitched context-lane masks (default 0.3; 0: off)")
-    parser.add_argument("--aggregation", default="merge", choices=("merge", "field"),  # MapConfig checks it too
-                        help="merge (default): the graph of the fused predictions; field: lanes traced along the "
-                             "accumulated evidence of every prediction (smooth, one way, each lane once, nodes every "
-                             "13 px; docs/mapping.md)")
-    parser.add_argument("--merge-radius", type=float, default=None,
-                        help="node fusion radius in px (default 10 with a model, whose predictions of one "
-                             "lane from different poses lie a few px apart; 6 with --oracle)")
-    parser.add_argument("--batch-size", type=int, default=16)
-    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+                             "the candidates' stitched context-lane masks (default %(default)s; 0: off)")
+    parser.add_argument("--aggregation", metavar="RULE",
+                        help="%(aggregation_rules)s (default %(default)s); merge: the graph of the fused "
+                             "predictions; field: lanes traced along the accumulated evidence of every prediction "
+                             "(smooth, one way, each lane once; docs/mapping.md)")
+    parser.add_argument("--merge-radius", type=float,
+                        help="node fusion radius in px (default %(model_merge_radius)s with a model, whose "
+                             "predictions of one lane from different poses lie a few px apart; "
+                             "%(oracle_merge_radius)s with --oracle)")
+    parser.add_argument("--batch-size", type=int, help="poses predicted at once (default %(default)s)")
+    parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES)
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
     parser.add_argument("--d-max", type=float, default=None, help="override postprocess.d_max (pixels)")
     parser.add_argument("--tile-size", type=int, default=None,
@@ -97,55 +131,51 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import json
-    from pathlib import Path
-
+    # here, not at the top: the CLI imports every command to build its parser, and the mapping
+    # code loads numba, scipy and (for a model) torch
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from algt.mapping import MapConfig, ModelDriver, OracleDriver, default_tile_id, gt_in_image_pixels, map_image
-    from algt.mapping.gt import load_tile_gt
+    from algt.mapping.gt import gt_in_image_pixels, load_tile_gt
+    from algt.mapping.pipeline import default_tile_id, map_config, map_image, score_map
+    from algt.mapping.tiling import DEFAULT_TILE_SIZE, map_tiled, needs_tiling
+    from algt.metrics import METRIC_LABELS
+    from algt.metrics.full import FULL_METRIC_NAMES
 
     console = Console(stderr=True)
     if args.oracle == (args.checkpoint is not None):
         raise ValueError("give either --checkpoint CKPT or --oracle (with --gt)")
     if args.oracle and args.gt is None:
         raise ValueError("--oracle needs --gt (the GT graph to drive with)")
-    if args.max_poses < 1 or args.batch_size < 1:
-        raise ValueError("--max-poses and --batch-size must be >= 1")
-    for name in ("seed_min_support", "leaf_min_support", "keep_min_support", "lane_min_prob"):
-        if not 0 <= getattr(args, name) <= 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be in [0, 1] (a fraction), got {getattr(args, name)}")
-    if args.merge_radius is not None and not 0 < args.merge_radius < float("inf"):
-        raise ValueError(f"--merge-radius must be > 0 px and finite, got {args.merge_radius}")
+    for name in ("max_poses", "batch_size"):  # MapConfig does not bound these
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    config = map_config(oracle=args.oracle, seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
+                        merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
+                        seeding=args.seeding, seed_min_support=args.seed_min_support,
+                        leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,
+                        lane_min_prob=args.lane_min_prob, aggregation=args.aggregation)
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)
-    from algt.mapping.tiling import DEFAULT_TILE_SIZE, map_tiled, needs_tiling
-
     tiled = needs_tiling(args.image, args.gsd, args.tile_size)
     if tiled:  # under torchrun: join the process group before the model picks its device
         from algt.distributed import init_distributed
 
-        init_distributed(args.device)
+        device = init_distributed(args.device)
     gt_city = load_tile_gt(args.gt, tile) if args.gt else None
     gt_image = gt_in_image_pixels(gt_city, tile) if gt_city is not None else None
-    config = MapConfig(seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
-                       merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
-                       seeding=args.seeding or ("grid" if args.oracle else "consensus"),
-                       seed_min_support=args.seed_min_support,
-                       leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,
-                       lane_min_prob=args.lane_min_prob, aggregation=args.aggregation)
     if args.oracle:
+        from algt.mapping.drive import OracleDriver
+
         driver = OracleDriver(gt_image)
         identity = {"driver": "oracle", "gt": str(Path(args.gt).resolve())}
     else:
-        import torch
-
         from algt.inference import load_predictor
+        from algt.mapping.drive import ModelDriver
 
-        use_cuda = torch.cuda.is_available() if args.device == "auto" else args.device == "cuda"
-        device = torch.device("cuda" if use_cuda else "cpu")
+        if not tiled:
+            device = select_device(args.device)
         model, postprocess, _ = load_predictor(args.checkpoint, device, args.p_min, args.d_max)
         driver = ModelDriver(model, postprocess, device)
         identity = {"driver": "model", "checkpoint": str(Path(args.checkpoint).resolve()),
@@ -167,7 +197,7 @@ def run(args) -> int:
                       f"of mapping -> {args.out}")
     else:
         with Progress(*columns, console=console, transient=True, disable=args.no_progress) as bar:
-            task = bar.add_task("map", total=args.max_poses, queued=0)
+            task = bar.add_task("map", total=config.max_poses, queued=0)
             summary = map_image(args.image, args.out, driver, gsd=args.gsd, tile=tile, split=args.split,
                                 config=config, identity=identity, gt_overlay=gt_image,
                                 progress=lambda done, queued: bar.update(task, completed=done, queued=queued))
@@ -175,23 +205,9 @@ def run(args) -> int:
                       f"{'complete' if summary['complete'] else 'budget spent'}), {summary['nodes']} nodes, "
                       f"{summary['edges']} edges in {summary['drive_seconds']:.1f} s of driving -> {args.out}")
     if gt_city is not None:
-        from algt.fileio import atomic_write
-        from algt.graph.io import load_benchmark_pickle
-        from algt.metrics import METRIC_LABELS, graph_arrays
-        from algt.metrics.full import FULL_METRIC_NAMES, evaluate_full_arrays
-
-        pred = load_benchmark_pickle(Path(args.out) / "full_lgp.pickle")
-        city = summary["city"]
-        g, p = graph_arrays(gt_city, "GT"), graph_arrays(pred[city][args.split][tile], "map")
-        metrics = evaluate_full_arrays(g, p, tile)
-        from algt.metrics.apls import apls
-        from algt.metrics.full import prepare_full_lgp
-
-        metrics["apls_all_edges"] = apls(*prepare_full_lgp(g, p, tile), search="all")
+        metrics = score_map(args.out, gt_city)
         for name in FULL_METRIC_NAMES:
             print(f"{METRIC_LABELS[name]:15s} {metrics[name]:.4f}")
         print(f"{'APLS (all edges)':15s} {metrics['apls_all_edges']:.4f}   (the official search fails on "
               "targets of >1000 nodes, see 'algt evaluate --apls-search')")
-        summary["full_lgp_metrics"] = metrics
-        atomic_write(Path(args.out) / "summary.json", json.dumps(summary, indent=1))
     return 0

@@ -1,4 +1,5 @@
-"""The GT graph of one Full-LGP tile, from an annotations pickle or a single graph pickle."""
+"""The GT graph of one Full-LGP tile: read from an annotations pickle or a single graph pickle,
+moved to its image's pixels, sampled along its lanes."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ import networkx as nx
 import numpy as np
 
 from algt.graph.io import GraphFileError, load_graph_pickle, node_positions, safe_load_pickle
+from algt.metrics.full import parse_tile_id
 
-__all__ = ["lane_points", "load_tile_gt"]
+__all__ = ["gt_in_image_pixels", "lane_points", "load_tile_gt"]
 
 
 def load_tile_gt(path: str | os.PathLike, tile: str) -> nx.DiGraph:
@@ -58,3 +60,16 @@ def lane_points(graph: nx.DiGraph, step: float = 1.0) -> tuple[np.ndarray, np.nd
         pts.append(p + np.linspace(0.0, 1.0, k + 1)[:, None] * (q - p))
         heading.append(np.full(k + 1, math.atan2(q[1] - p[1], q[0] - p[0])))
     return np.concatenate(pts), np.concatenate(heading)
+
+
+def gt_in_image_pixels(graph: nx.DiGraph, tile: str) -> nx.DiGraph:
+    """A Full-LGP GT graph (city pixels) moved to image pixels of its tile: its ``pos`` minus the
+    tile id's offset ``(X, Y)`` of ``city_i_X_Y``; edges as they are (a MultiDiGraph's as pairs)."""
+    if not graph.is_directed():
+        raise ValueError(f"the GT graph of tile {tile} is undirected: lane graphs are directed (a DiGraph)")
+    _, _, x, y = parse_tile_id(tile)
+    out = nx.DiGraph()
+    for n, pos in graph.nodes(data="pos"):
+        out.add_node(n, pos=np.asarray(pos[:2], dtype=np.float64) - [x, y])
+    out.add_edges_from(graph.edges())
+    return out

@@ -15,10 +15,10 @@ from algt.cli import main
 from algt.config import load_config
 from algt.data.synthetic.full import ANNOTATIONS_FILE, read_manifest, write_full_tiles
 from algt.graph.io import load_benchmark_pickle
-from algt.mapping import MapConfig, OracleDriver, gt_in_image_pixels, map_image
+from algt.mapping import MapConfig, OracleDriver, map_image
 from algt.mapping.drive import MapRun
 from algt.mapping.graph import GlobalGraph
-from algt.mapping.gt import load_tile_gt
+from algt.mapping.gt import gt_in_image_pixels, load_tile_gt
 from algt.mapping.io import load_aerial_image
 from algt.metrics import graph_arrays
 from algt.metrics.full import evaluate_full_arrays
@@ -207,7 +207,7 @@ def test_bad_input_gets_a_clear_error(tile, checkpoint, tmp_path, capsys):
     assert main(["map", image, "--checkpoint", str(checkpoint), "--out", str(tmp_path / "e"), "--gsd", "-1"]) == 2
     assert "--gsd must be a positive" in capsys.readouterr().err
     assert main(["map", image, "--checkpoint", str(checkpoint), "--out", str(tmp_path / "f"), "--merge-radius", "0"]) == 2
-    assert "--merge-radius must be > 0" in capsys.readouterr().err
+    assert "merge_radius must be > 0" in capsys.readouterr().err
 
 
 def test_crs_coordinates_of_a_georeferenced_image():

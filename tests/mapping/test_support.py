@@ -150,7 +150,7 @@ def test_bad_seeding_settings_are_refused(tmp_path, capsys):
     cv2.imwrite(str(image), np.zeros((64, 64, 3), np.uint8))
     assert main(["map", str(image), "--oracle", "--gt", str(tmp_path / "none.pickle"), "--out", str(tmp_path / "o"),
                  "--seed-min-support", "-0.1"]) == 2
-    assert "--seed-min-support must be in [0, 1]" in capsys.readouterr().err
+    assert "seed_min_support must be in [0, 1]" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("heading", [-math.pi / 2, 0.0, 2.5])

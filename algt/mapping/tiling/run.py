@@ -33,9 +33,13 @@ from algt import distributed
 from algt.fileio import atomic_write, check_output_path, directory_lock, make_directory, remove_stale_temporaries
 from algt.graph.io import safe_load_pickle
 from algt.mapping.drive import MapConfig, OracleDriver
+from algt.mapping.geodata import write_geodata
+from algt.mapping.io import MODEL_GSD, write_full_lgp, write_overlay
+from algt.mapping.pipeline import OUTPUT_FILES, input_fingerprints, default_tile_id, map_array
 from algt.mapping.tiling.plan import DEFAULT_OVERLAP, DEFAULT_TILE_SIZE, Tile, TilePlan, plan_tiles
 from algt.mapping.tiling.reader import WindowedImage, model_size
 from algt.mapping.tiling.stitch import TileGraph, stitch_tiles
+from algt.metrics.full import parse_tile_id
 
 __all__ = ["map_tiled", "needs_tiling", "TileDrivers", "TILES_DIR", "AUTO_TILING_ABOVE_PX"]
 
@@ -98,8 +102,6 @@ def _load_tile(path: Path, identity: dict, tile: Tile) -> tuple[TileGraph, float
 
 
 def _map_tile(image: WindowedImage, tile: Tile, drivers: TileDrivers, config: MapConfig) -> tuple[TileGraph, float]:
-    from algt.mapping import map_array  # the per-image engine (late: algt.mapping may import this module)
-
     t0 = time.perf_counter()
     driver = drivers.for_window(tile.window)
     if driver is None:
@@ -122,10 +124,6 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
     other ranks. Arguments as :func:`algt.mapping.map_image`, plus ``tile_size`` (core px) and
     ``overlap`` (px each side); node positions are model px of the whole image (plus the tile id's
     offset in the Full-LGP pickle)."""
-    from algt.mapping import OUTPUT_FILES, _fingerprints, default_tile_id
-    from algt.mapping.io import MODEL_GSD, write_full_lgp
-    from algt.metrics.full import parse_tile_id
-
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
     distributed.init_distributed("cpu")  # no-op when the command joined already or without torchrun
@@ -139,7 +137,7 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
             config = replace(config, merge_radius=float(getattr(driver, "default_merge_radius", 6.0)))
         ident = {"image": str(Path(image_path).resolve()), "size": [image.width, image.height], "tile": tile,
                  "tile_size": plan.tile_size, "overlap": plan.overlap, "config": asdict(config), **(identity or {}),
-                 **_fingerprints(image_path, identity or {})}  # the same bytes, not only the same paths
+                 **input_fingerprints(image_path, identity or {})}  # the same bytes, not only the same paths
         ident = json.loads(json.dumps(ident))  # as plan.json stores it (lists, not tuples)
         inputs = [image_path, (identity or {}).get("checkpoint"), (identity or {}).get("gt")]
         for name in OUTPUT_FILES.values():
@@ -202,9 +200,6 @@ def _stitch_and_write(out_dir: Path, image: WindowedImage, plan: TilePlan, ident
                       city: str, split: str, offset: tuple[int, int], config: MapConfig, identity: dict | None,
                       gt_overlay: nx.DiGraph | None, t0: float) -> dict:
     """Rank 0: stitch the tiles written by every rank, write the outputs and the summary."""
-    from algt.mapping import OUTPUT_FILES
-    from algt.mapping.io import MODEL_GSD, write_full_lgp
-
     ox, oy = offset
     graphs, tile_seconds = [], {}
     for t in plan.tiles:
@@ -247,16 +242,12 @@ def _stitch_and_write(out_dir: Path, image: WindowedImage, plan: TilePlan, ident
 
 def _write_geodata(out_dir: Path, graph: nx.DiGraph, image: WindowedImage) -> dict:
     """The geodata files of :func:`algt.mapping.map_image` (``image.info`` carries the georeference)."""
-    from algt.mapping.geodata import write_geodata
-
     return write_geodata(out_dir, graph, image.info)
 
 
 def _write_overlay(path: Path, image: WindowedImage, graph: nx.DiGraph, gt: nx.DiGraph | None,
                    max_side: int = 2400) -> None:
     """The overlay of :func:`algt.mapping.io.write_overlay` on a decimated read of the image."""
-    from algt.mapping.io import write_overlay
-
     thumb, scale = image.thumbnail(max_side)
 
     def scaled(g: nx.DiGraph | None) -> nx.DiGraph | None:
