@@ -31,6 +31,8 @@ from typing import Callable, Iterable, Sequence
 import networkx as nx
 import numpy as np
 
+from algt.device import select_device
+
 __all__ = ["Predictor", "Prediction", "default_pose", "read_poses_csv", "prediction_to_json", "iter_predictions"]
 
 Pose = tuple[float, float, float]  # x, y (input image px), heading (degrees clockwise from up)
@@ -131,13 +133,10 @@ class Predictor:
         """A checkpoint of ``algt train`` (or an ONNX file of ``algt export``, run with
         onnxruntime on the CPU); ``device`` auto | cpu | cuda; ``p_min`` / ``d_max`` override
         the postprocess (score threshold, merge radius in px)."""
-        import torch
-
         from algt.inference import load_predictor
 
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        model, postprocess, _ = load_predictor(str(path), torch.device(device), p_min, d_max)
+        device = select_device(device)
+        model, postprocess, _ = load_predictor(str(path), device, p_min, d_max)
         return cls(model, postprocess, "cpu" if str(path).lower().endswith(".onnx") else device)
 
     # ------------------------------------------------------------------ successor graphs

@@ -79,6 +79,7 @@ def main() -> int:
 
     from algt import models
     from algt.config import load_config
+    from algt.device import select_device
     from algt.engine import enter_stage, predict_batch, train_steps
     from algt.training import build_training
 
@@ -96,8 +97,12 @@ def main() -> int:
     else:
         for stage in stages:
             stage["steps"] = sum(args.steps) // len(stages)
-    use_cuda = torch.cuda.is_available() and cfg["train"]["device"] != "cpu"
-    device = torch.device("cuda" if use_cuda else "cpu")
+    try:
+        device = select_device(cfg["train"]["device"])
+    except ValueError as exc:  # train.device cuda without a GPU
+        print(f"gpu_check: {exc}", file=sys.stderr)
+        return 2
+    use_cuda = device.type == "cuda"
     if not use_cuda and not args.cpu_smoke:
         print("no CUDA device: this is a GPU check (use --cpu-smoke for the code path on a CPU)", file=sys.stderr)
         return 2

@@ -33,10 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algt.data.extract import array_reader, ego_affine, warp_window  # noqa: E402
 from algt.graph import wrap_angle  # noqa: E402
 from algt.graph.io import safe_load_pickle  # noqa: E402
-from algt.mapping import MapConfig, ModelDriver, OracleDriver, gt_in_image_pixels  # noqa: E402
+from algt.mapping import MapConfig, ModelDriver, OracleDriver  # noqa: E402
 from algt.mapping.drive import MapRun  # noqa: E402
 from algt.mapping.graph import GlobalGraph  # noqa: E402
-from algt.mapping.gt import lane_points, load_tile_gt  # noqa: E402
+from algt.mapping.gt import gt_in_image_pixels, lane_points, load_tile_gt  # noqa: E402
 from algt.mapping.io import load_aerial_image  # noqa: E402
 from algt.mapping.quality import map_quality  # noqa: E402
 from algt.mapping.trace import TraceConfig  # noqa: E402

@@ -24,9 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from algt.graph import wrap_angle  # noqa: E402
 from algt.graph.io import safe_load_pickle  # noqa: E402
-from algt.mapping import gt_in_image_pixels  # noqa: E402
 from algt.mapping.graph import GlobalGraph  # noqa: E402
-from algt.mapping.gt import lane_points, load_tile_gt  # noqa: E402
+from algt.mapping.gt import gt_in_image_pixels, lane_points, load_tile_gt  # noqa: E402
 
 
 def near_lane(tree: cKDTree, lane_heading: np.ndarray, xy: np.ndarray, heading: np.ndarray,

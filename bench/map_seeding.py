@@ -29,13 +29,10 @@ from scipy.spatial import cKDTree
 from benchlib import roc_auc
 
 from algt.data.extract import array_reader, ego_affine, warp_window
-from algt.data.view import view_extent
-from algt.engine import predict_batch
-from algt.graph import CONTEXT_SIZE, wrap_angle
+from algt.graph import wrap_angle
 from algt.inference import load_predictor
-from algt.mapping import gt_in_image_pixels
-from algt.mapping.drive import _roi_affine, seed_poses
-from algt.mapping.gt import lane_points, load_tile_gt
+from algt.mapping.drive import ModelDriver, _roi_affine, seed_poses
+from algt.mapping.gt import gt_in_image_pixels, lane_points, load_tile_gt
 from algt.mapping.io import load_aerial_image
 from algt.mapping.support import LaneSupport
 
@@ -60,18 +57,14 @@ class LaneIndex:
         return out
 
 
-def predict(model, post, reader, poses, batch=16):
-    scores, points, graphs = [], [], []
+def predict(driver: ModelDriver, reader, poses, batch=16):
+    """``algt map``'s predictions at ``poses``: (N, P) path scores, (N, P, K, 2) path points (ROI
+    px) and the N successor graphs (ROI px)."""
+    graphs = []
     for k in range(0, len(poses), batch):
         chunk = poses[k:k + batch]
-        ctx = np.stack([warp_window(reader, ego_affine(*p)) for p in chunk])
-        for r in predict_batch(model, post, torch.from_numpy(ctx).permute(0, 3, 1, 2).float().div(255.0)):
-            scores.append(r["scores"].reshape(-1))
-            points.append(r["points"])
-            if "lane_prob" in r:  # the model's context-lane mask, as ModelDriver passes it on
-                r["graph"].graph["lane_prob"] = r["lane_prob"]
-            graphs.append(r["graph"])
-    return np.stack(scores), np.stack(points), graphs
+        graphs += driver.predict(np.stack([warp_window(reader, ego_affine(*p)) for p in chunk]), chunk)
+    return np.stack([g.graph["scores"] for g in graphs]), np.stack([g.graph["points"] for g in graphs]), graphs
 
 
 def to_image(pose, pts):
@@ -99,10 +92,11 @@ def main() -> None:
     h, w = image.shape[:2]
     lanes = LaneIndex(gt_in_image_pixels(load_tile_gt(args.annotations, args.tile), args.tile))
     model, post, _ = load_predictor(args.checkpoint, torch.device("cpu"))
+    driver = ModelDriver(model, post, torch.device("cpu"))
     reader = array_reader(image)
     poses = np.array(seed_poses(w, h, args.spacing, 8, 8))
     t0 = time.perf_counter()
-    scores, points, graphs = predict(model, post, reader, [tuple(p) for p in poses])
+    scores, points, graphs = predict(driver, reader, [tuple(p) for p in poses])
     on_lane = lanes.distance(poses[:, :2], poses[:, 2]) <= 8.0
     best = scores.argmax(1)
     bp = points[np.arange(len(points)), best]
@@ -123,7 +117,7 @@ def main() -> None:
         d = dense[min(i + 4, len(dense) - 1)] - dense[i]
         second.append((float(dense[i, 0]), float(dense[i, 1]), math.atan2(d[1], d[0])))
         ahead.append(dense[i:i + 50])
-    s2, p2, _ = predict(model, post, reader, second)
+    s2, p2, _ = predict(driver, reader, second)
     gap = []
     for pose, sc, pts, part in zip(second, s2, p2, ahead):
         if len(part) < 3:
@@ -144,7 +138,7 @@ def main() -> None:
             g.nodes[n]["pos"] = np.asarray(g.nodes[n]["pos"][:2], float) @ m[:, :2].T + m[:, 2]
         support.add(m, g)
         if "lane_prob" in g.graph:
-            support.add_lanes(m, g.graph["lane_prob"], float(view_extent(CONTEXT_SIZE, model.input_crop)))
+            support.add_lanes(m, g.graph["lane_prob"], g.graph["lane_extent"])
     support.finalize()
     xy, heading = [], []
     for g in graphs:

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import glob
+import json
+from pathlib import Path
+
+from algt.device import DEVICE_CHOICES, select_device
+
 HELP = "predict successor graphs with a checkpoint: a benchmark submission, one image, or a folder of images"
 DESCRIPTION = """\
 With a sample directory: predict every sample and write a submission in the benchmark format
@@ -48,15 +54,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--viz", default=None, help="directory of figures (samples, --images) or one PNG (--image)")
     parser.add_argument("--split", default="eval", help="split key when there is no annotations.pickle")
     parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES)
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
     parser.add_argument("--d-max", type=float, default=None, help="override postprocess.d_max (pixels)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
-    from pathlib import Path
-
+    # here, not at the top: the CLI imports every command to build its parser, and the model loads torch
     from rich.console import Console
 
     console = Console(stderr=True)
@@ -97,9 +102,6 @@ def run(args) -> int:
 
 def _image_list(spec: str):
     """A folder (its image files) or a glob pattern -> sorted paths; one line when none."""
-    import glob
-    from pathlib import Path
-
     suffixes = {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
     if Path(spec).is_dir():
         paths = sorted(p for p in Path(spec).iterdir() if p.suffix.lower() in suffixes and p.is_file())
@@ -115,9 +117,7 @@ def _image_list(spec: str):
 
 
 def _write_predictions(predictor, images, poses, out, args, console) -> list:
-    import json
-    from pathlib import Path
-
+    # not at the top, as in run: torch and the mapping code load only when predicting
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from algt.fileio import atomic_write
@@ -153,23 +153,20 @@ def _write_predictions(predictor, images, poses, out, args, console) -> list:
 
 
 def _predict_samples(args, console) -> int:
-    import torch
-
+    # not at the top, as in run: torch and the mapping code load only when predicting
     from algt.data.sample import incomplete_samples, read_sample
     from algt.fileio import check_output_path, make_directory
     from algt.graph.io import save_benchmark_pickle
     from algt.inference import load_predictor
     from algt.pipeline import predict_directory, submission_keys, to_submission
     from algt.viz import render_prediction
-    from pathlib import Path
 
     if args.out is None:
         raise ValueError("--out submission.pickle is required with a sample directory")
     check_output_path(args.out)  # every output is checked before the model runs
     if args.viz:
         make_directory(args.viz)
-    use_cuda = torch.cuda.is_available() if args.device == "auto" else args.device == "cuda"
-    device = torch.device("cuda" if use_cuda else "cpu")
+    device = select_device(args.device)
     model, postprocess, _ = load_predictor(args.checkpoint, device, args.p_min, args.d_max)
     skipped = incomplete_samples(args.samples)
     if skipped:

@@ -127,8 +127,9 @@ class Driver(Protocol):
 
 
 class ModelDriver:
-    """A trained ALGT model: the aggregated successor graph of each crop (batched inference); a
-    model with lane masks adds its context-lane probability to each graph's attributes
+    """A trained ALGT model: the aggregated successor graph of each crop (batched inference), with
+    the model's paths in its attributes (``graph.graph["scores"]`` (P,), ``graph.graph["points"]``
+    (P, K, 2) ROI px); a model with lane masks adds its context-lane probability
     (``graph.graph["lane_prob"]``, (s, s), over the ``graph.graph["lane_extent"]`` px square at the
     context's centre)."""
 
@@ -151,6 +152,8 @@ class ModelDriver:
             out = predict_batch(self.model, self.postprocess, images.to(self.device))
         graphs = [p["graph"] for p in out]
         for graph, p in zip(graphs, out):
+            # every path the model predicted, kept or not: (P,) existence scores, (P, K, 2) ROI px
+            graph.graph["scores"], graph.graph["points"] = p["scores"].reshape(-1), p["points"]
             if "lane_prob" in p:  # the model's context-lane mask, over its view at the context's centre
                 graph.graph["lane_prob"], graph.graph["lane_extent"] = p["lane_prob"], self.lane_extent
         return graphs
