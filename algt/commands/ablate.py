@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 HELP = "rerun the demo-scale training per representation (and backbone): an ablation table"
 DESCRIPTION = """\
 Trains the demo configuration once per variant on the same synthetic train split, scores each
@@ -48,8 +50,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import json
-
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
 
     from algt.config import load_config

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~18 min)"
 DESCRIPTION = """\
 Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml)
@@ -35,8 +37,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import time
-
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
 
     from algt.config import load_config

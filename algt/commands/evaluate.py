@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import math
+
 HELP = "score a submission pickle against annotations (UrbanLaneGraph successor-LGP, Full-LGP or Planning)"
 DESCRIPTION = """\
 Score PRED.pickle against GT.pickle (both R[city][split][sample_id] -> DiGraph, read through
@@ -44,9 +47,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import json
-    import math
-
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
     from rich.progress import Progress
     from rich.table import Table

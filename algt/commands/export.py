@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from algt.export import EXPORT_FORMATS
+
 HELP = "export a checkpoint's network to ONNX (onnxruntime) or TorchScript for deployment"
 DESCRIPTION = """\
 Writes the network of CHECKPOINT: (B, 3, 512, 512) float32 RGB context crops in [0, 1] (the
@@ -19,16 +23,13 @@ examples:
 
 
 def add_arguments(parser) -> None:
-    from algt.export import EXPORT_FORMATS
-
     parser.add_argument("checkpoint", help="checkpoint written by 'algt train'")
     parser.add_argument("--format", default="onnx", choices=EXPORT_FORMATS, help="onnx (default) or torchscript")
     parser.add_argument("--out", required=True, help="output file (model.onnx, model.ts)")
 
 
 def run(args) -> int:
-    from pathlib import Path
-
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
 
     from algt.export import export_checkpoint

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
+from algt.config import DEFAULTS
+from algt.graph import AGGREGATION_RULES, REPRESENTATIONS
+
 HELP = "encode every GT graph's paths in a representation, decode, aggregate: the upper bound"
 DESCRIPTION = """\
 For every ground-truth graph: decompose it into maximal paths, encode each path as a polyline of
@@ -18,9 +23,6 @@ examples:
 
 
 def add_arguments(parser) -> None:
-    from algt.config import DEFAULTS
-    from algt.graph import AGGREGATION_RULES, REPRESENTATIONS
-
     d_max = DEFAULTS["postprocess"]["d_max"]
 
     parser.add_argument("gt", help="ground truth in the benchmark format R[city][split][id] -> DiGraph")
@@ -37,6 +39,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
     from rich.progress import track
 
@@ -44,8 +47,6 @@ def run(args) -> int:
     from algt.graph.io import load_benchmark_pickle, save_benchmark_pickle
     from algt.graph.representation import Representation
     from algt.pipeline import oracle_submission
-
-    import math
 
     console = Console()
     if args.points is not None and args.points < 2:  # as the config's model.points

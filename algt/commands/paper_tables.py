@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import os
+
 HELP = "reproduce the method's two tables on UrbanLaneGraph Palo Alto (prepare, train, evaluate; resumable)"
 DESCRIPTION = """\
 The method's protocol: Palo Alto only. Prepares paloalto train/eval (and test, where the raw data
@@ -31,8 +34,6 @@ MAX_STEPS_SCALE = 100.0  # a hundred times the method's schedule: beyond it, a t
 
 
 def add_arguments(parser) -> None:
-    import os
-
     parser.add_argument("--data", required=True, help="raw UrbanLaneGraph root holding paloalto/")
     parser.add_argument("--out", default="runs/paper", help="output directory (default runs/paper)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan only")
@@ -54,6 +55,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
     from rich.table import Table
 
@@ -64,7 +66,6 @@ def run(args) -> int:
         raise ValueError("--workers and --gpus must be at least 1, --measure-steps at least 0")
     if args.max_samples is not None and args.max_samples < 1:
         raise ValueError(f"--max-samples must be at least 1, got {args.max_samples}")
-    import math
 
     if args.step_rate is not None and not 0 < args.step_rate < math.inf:
         raise ValueError(f"--step-rate must be a positive finite number of steps/s, got {args.step_rate}")

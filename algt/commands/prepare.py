@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from algt.data.urbanlanegraph import CITIES, SPLITS
+
 HELP = "turn the raw UrbanLaneGraph dataset of one city/split into successor-LGP samples"
 DESCRIPTION = """\
 Reads <root>/<city>/<city>.png, <city>_centerlines.png, <city>_drivable.png and the tile graphs
@@ -25,8 +27,6 @@ examples:
 
 
 def add_arguments(parser) -> None:
-    from algt.data.urbanlanegraph import CITIES, SPLITS
-
     parser.add_argument("root", help="raw UrbanLaneGraph root holding <city>/ directories")
     parser.add_argument("out_dir", help="sample directory to write (created; resumed if it exists)")
     parser.add_argument("--city", required=True, help=f"city name ({', '.join(CITIES)})")
@@ -42,6 +42,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
     from rich.table import Table
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 HELP = "write synthetic aerial successor-LGP samples (train or eval split) to a directory"
 DESCRIPTION = """\
 Builds road-network worlds (0.15 m/px), renders them as aerial images in one of the style presets
@@ -48,8 +50,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
 
     from algt.data.sample import list_samples, read_sample

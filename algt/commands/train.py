@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 HELP = "train the ALGT model from a config (stages, checkpoints, validation, resume, DDP)"
 DESCRIPTION = """\
 Train as the config says: DEFAULTS <- the YAML file (and its 'base:') <- key=value overrides.
@@ -54,8 +56,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import sys
-
     if args.print_config is not None:  # before the torch imports: a config question answers at once
         from algt.config import describe, load_config
 
@@ -63,6 +63,7 @@ def run(args) -> int:
         print(describe(load_config(path, args.overrides)))
         return 0
 
+    # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from algt import distributed
     from algt.config import load_config
     from algt.engine import NonFiniteLossError

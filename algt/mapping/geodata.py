@@ -128,7 +128,7 @@ def crs_coordinates(image, xy: np.ndarray) -> np.ndarray:
 
 def lonlat(image, xy: np.ndarray) -> np.ndarray:
     """Model px ``(N, 2)`` -> WGS84 ``(longitude, latitude)`` degrees (``rasterio.warp.transform``)."""
-    from rasterio.warp import transform
+    from rasterio.warp import transform  # here: GDAL loads only for a georeferenced image
 
     crs_xy = crs_coordinates(image, xy)
     if not len(crs_xy):
@@ -181,7 +181,7 @@ def write_geopackage(path: str | os.PathLike, graph: nx.DiGraph, image) -> None:
     """GeoPackage (pyogrio/GDAL) of a graph in model px: layers ``lanes`` (as in the GeoJSON;
     predecessor and successor ids as JSON text), ``edges`` (``from``, ``to``, ``lane``) and
     ``nodes`` (``node``, ``score``), in the image's CRS, else in :func:`pixel_frame_wkt`."""
-    import pyogrio.raw
+    import pyogrio.raw  # here: GDAL loads only when a GeoPackage is written ('algt predict' uses coordinate_frame)
     import shapely
 
     georeferenced = image.transform is not None

@@ -6,15 +6,18 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import networkx as nx
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from algt.fileio import atomic_write, png_bytes
 from algt.graph.io import save_benchmark_pickle
+from algt.mapping.overlay import draw_arrows, draw_legend, draw_scale_bar
 
 __all__ = ["AerialImage", "load_aerial_image", "image_size", "read_rgb_image", "write_overlay", "write_full_lgp",
            "MODEL_GSD", "MAX_SOURCE_PIXELS", "MAX_MODEL_PIXELS"]
@@ -39,8 +42,6 @@ def _check_pixels(path: Path, width: int, height: int, limit: int, what: str) ->
 def _open_image(path: Path):
     """Pillow's lazy ``Image.open`` (header only) with :data:`MAX_SOURCE_PIXELS` checked; every
     failure, to the end of the block, a ValueError naming the file."""
-    from PIL import Image, UnidentifiedImageError
-
     if not path.is_file():
         raise FileNotFoundError(f"{path}: image not found")
     limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # our own cap instead, below
@@ -113,9 +114,7 @@ def _read_geotiff(path: Path, gsd: float | None):
     """``(rgb, transform, crs, gsd)`` of a (Geo)TIFF read with rasterio; a TIFF without a
     georeference gives ``transform = crs = None``. The resolution (metres per pixel) comes from
     the transform and the CRS's linear unit unless ``gsd`` is given."""
-    import warnings
-
-    import rasterio
+    import rasterio  # here: GDAL loads only for a TIFF
     from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
     try:
@@ -198,8 +197,6 @@ def write_overlay(path: str | os.PathLike, rgb: np.ndarray, graph: nx.DiGraph,
     downscaled first, as uint8 (memory: the canvas, not a float copy of the image); geometry off
     the image (a far tile offset, a shifted GT, non-finite positions) is clipped away or skipped.
     """
-    from algt.mapping.overlay import draw_arrows, draw_legend, draw_scale_bar
-
     h, w = rgb.shape[:2]
     scale = min(1.0, max_side / max(h, w))
     if scale < 1.0:

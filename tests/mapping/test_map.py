@@ -286,3 +286,15 @@ def test_geotiff_units_and_refusals(tmp_path):
     junk.write_bytes(b"not a tiff")
     with pytest.raises(ValueError, match="junk.tif: not a readable image"):
         load_aerial_image(junk)
+
+
+def test_map_config_takes_mapconfig_defaults_and_the_oracles_seeding():
+    """``algt map``'s settings: a value None is MapConfig's default; the oracle seeds the grid
+    unless told otherwise; a given value is kept and checked by MapConfig."""
+    from algt.mapping import map_config
+
+    assert map_config(seed_spacing=None, max_poses=7) == MapConfig(max_poses=7)
+    assert map_config(oracle=True).seeding == "grid" and map_config().seeding == MapConfig().seeding == "consensus"
+    assert map_config(oracle=True, seeding="consensus").seeding == "consensus"
+    with pytest.raises(ValueError, match="lane_min_prob must be in"):
+        map_config(lane_min_prob=2.0)

@@ -57,7 +57,7 @@ class WindowedImage:
         self._src = self._array = self._env = None
         transform = crs = None
         if self.path.suffix.lower() in _RASTERIO_SUFFIXES:
-            import rasterio
+            import rasterio  # here: GDAL loads only for a TIFF
             from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
             self._env = rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB).__enter__()
@@ -97,7 +97,7 @@ class WindowedImage:
             raise ValueError(f"window {box} is not inside the {self.width} x {self.height} px image")
         if self._array is not None:
             return np.ascontiguousarray(self._array[y0:y1, x0:x1])
-        from rasterio.enums import Resampling
+        from rasterio.enums import Resampling  # here: only a TIFF is read by rasterio
         from rasterio.windows import Window
 
         (w, h), (mw, mh) = self.info.source_size, (self.width, self.height)
@@ -120,7 +120,7 @@ class WindowedImage:
         size = (max(1, round(self.width * scale)), max(1, round(self.height * scale)))
         if self._array is not None:
             return cv2.resize(self._array, size, interpolation=cv2.INTER_AREA), scale
-        from rasterio.enums import Resampling
+        from rasterio.enums import Resampling  # here: only a TIFF is read by rasterio
         from rasterio.windows import Window
 
         (w, h), out = self.info.source_size, np.zeros((size[1], size[0], 3), dtype=np.uint8)

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import networkx as nx
 import numpy as np
+from rich.progress import Progress
 
 from algt import distributed
 from algt.fileio import atomic_write, check_output_path, directory_lock, make_directory, remove_stale_temporaries
@@ -158,8 +159,6 @@ def map_tiled(image_path: str | os.PathLike, out_dir: str | os.PathLike, driver,
         drivers = TileDrivers(driver)
         mine = plan.tiles[rank::world]
         done = {"rank": rank, "tiles": [], "resumed": [], "seconds": 0.0}
-        from rich.progress import Progress
-
         with Progress(disable=not progress or rank != 0, transient=True) as bar:
             task = bar.add_task(f"map {plan.grid[0]}x{plan.grid[1]} tiles", total=len(mine))
             for t in mine:
