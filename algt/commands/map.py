@@ -147,9 +147,6 @@ def run(args) -> int:
         raise ValueError("give either --checkpoint CKPT or --oracle (with --gt)")
     if args.oracle and args.gt is None:
         raise ValueError("--oracle needs --gt (the GT graph to drive with)")
-    for name in ("max_poses", "batch_size"):  # MapConfig does not bound these
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     config = map_config(oracle=args.oracle, seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
                         merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
                         seeding=args.seeding, seed_min_support=args.seed_min_support,

@@ -24,7 +24,9 @@ Seeding rules (``MapConfig.seeding``):
   head or ego-lane regressor: :class:`ModelDriver` passes them on) also fills the support's lane
   probability from the same candidates, and seeds, driven leaves and kept nodes then also need a
   lane probability >= ``lane_min_prob`` (0: off): the lane mask says where lanes are, the votes
-  which way they run.
+  which way they run. With ``one_way``, seeds, leaves and kept nodes also need at least as much
+  support along their direction as the poses gave against it at the same place
+  (:meth:`LaneSupport.against`): a lane runs one way.
 - ``"grid"``: every candidate pose is a seed and every prediction is merged whole (the first rule;
   a pose whose crop shows no lane gives the model's best guess, the oracle driver nothing).
 
@@ -56,7 +58,6 @@ from algt.data.extract import (
     reach_distances,
     warp_window,
 )
-from algt.data.view import view_extent
 from algt.graph import CONTEXT_SIZE, ROI_OFFSET, wrap_angle
 from algt.fileio import atomic_write
 from algt.graph.io import safe_load_pickle
@@ -93,6 +94,7 @@ class MapConfig:
     keep_min_support: float = 0.01  # consensus: a predicted path is cut where its support drops below
     leaf_min_support: float = 0.05  # consensus: a leaf with less support is not driven on
     lane_min_prob: float = 0.3  # consensus with a lane-mask model: nodes, leaves and seeds need this lane probability
+    one_way: bool = False  # consensus: seeds, leaves and kept nodes need more support along than against
     seed_nms_radius: float = 16.0  # consensus: px between seeds of similar direction
     support_cell: float = 8.0  # LaneSupport grid (px), direction bins, window (cells)
     support_bins: int = 8
@@ -110,6 +112,9 @@ class MapConfig:
             raise ValueError(f"unknown aggregation {self.aggregation!r}; choose one of {MAP_AGGREGATION_RULES}")
         if isinstance(self.trace, dict):  # from a saved state or a summary
             self.trace = TraceConfig(**self.trace)
+        for name in ("max_poses", "batch_size", "seed_spacing", "seed_headings", "checkpoint_every"):
+            if not (isinstance(getattr(self, name), (int, np.integer)) and getattr(self, name) >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)}")
         for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "lane_min_prob"):  # fractions
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1] (a fraction), got {getattr(self, name)}")
@@ -139,6 +144,8 @@ class ModelDriver:
     default_merge_radius = 10.0
 
     def __init__(self, model, postprocess: Callable, device):
+        from algt.data.view import view_extent  # loads torch: kept out of 'algt map --help'
+
         self.model, self.postprocess, self.device = model, postprocess, device
         self.lane_extent = float(view_extent(CONTEXT_SIZE, model.input_crop))  # context px its masks cover
 
@@ -364,7 +371,8 @@ class MapRun:
                 dx, dy = dx + x - ux, dy + y - uy
             pose = (x, y, math.atan2(dy, dx))
             if self.support is not None and (self.support.value(*pose) < self.config.leaf_min_support
-                                             or not self._on_lanes(np.array([[x, y]]))[0]):
+                                             or not self._on_lanes(np.array([[x, y]]))[0]
+                                             or not self._one_way(np.array([[x, y]]), np.array([pose[2]]))[0]):
                 continue  # consensus: the predictions do not agree on a lane going on from here
             if self._inside(x, y) and not self._was_driven(pose):
                 poses.append(pose)
@@ -386,11 +394,19 @@ class MapRun:
         if not self.candidates:
             self.support.finalize()
             seeds = self.support.seeds(self.config.seed_min_support, self.config.seed_nms_radius, self.config.margin)
-            on_lanes = self._on_lanes(np.array([s[:2] for s in seeds], dtype=np.float64).reshape(-1, 2))
-            self.seeds = [s for s, ok in zip(seeds, on_lanes) if ok]
+            xy = np.array([s[:2] for s in seeds], dtype=np.float64).reshape(-1, 2)
+            ok = self._on_lanes(xy) & self._one_way(xy, np.array([s[2] for s in seeds], dtype=np.float64))
+            self.seeds = [s for s, good in zip(seeds, ok) if good]
             self.queue = self.seeds[::-1]
         self.elapsed += time.perf_counter() - t0
         return len(batch)
+
+    def _one_way(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """Whether the support along ``heading`` at ``xy`` (N, 2) is at least the support against it
+        (:meth:`LaneSupport.against`; all True unless ``one_way``)."""
+        if self.support is None or not self.config.one_way:
+            return np.ones(len(xy), dtype=bool)
+        return self.support.values(xy, heading) >= self.support.against(xy, heading)
 
     def _on_lanes(self, xy: np.ndarray) -> np.ndarray:
         """Whether the lane probability at ``xy`` (N, 2) image px is >= ``lane_min_prob`` (all True
@@ -418,8 +434,8 @@ class MapRun:
             return nx.DiGraph()
         xy = np.asarray(xy, dtype=np.float64)
         values = self.support.values(xy, np.asarray(heading))
-        on_lanes = self._on_lanes(xy)
-        supported = {n for n, v, ok in zip(nodes, values, on_lanes) if v >= self.config.keep_min_support and ok}
+        ok = self._on_lanes(xy) & self._one_way(xy, np.asarray(heading))
+        supported = {n for n, v, good in zip(nodes, values, ok) if v >= self.config.keep_min_support and good}
         # each path is cut at its first unsupported node: what stays hangs together from its start
         stack = [n for n in supported if graph.in_degree(n) == 0]
         keep = set(stack)

@@ -144,6 +144,9 @@ def test_bad_seeding_settings_are_refused(tmp_path, capsys):
         MapConfig(seeding="mask")
     with pytest.raises(ValueError, match=r"leaf_min_support must be in \[0, 1\]"):
         MapConfig(leaf_min_support=float("nan"))
+    for name in ("max_poses", "batch_size", "seed_spacing", "seed_headings"):
+        with pytest.raises(ValueError, match=f"{name} must be an integer >= 1, got 0"):
+            MapConfig(**{name: 0})
     with pytest.raises(ValueError, match="cell > 0"):
         LaneSupport(100, 100, cell=0.0)
     image = tmp_path / "a.png"
