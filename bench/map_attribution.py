@@ -39,7 +39,6 @@ from algt.mapping.graph import GlobalGraph  # noqa: E402
 from algt.mapping.gt import gt_in_image_pixels, lane_points, load_tile_gt  # noqa: E402
 from algt.mapping.io import load_aerial_image  # noqa: E402
 from algt.mapping.quality import map_quality  # noqa: E402
-from algt.mapping.trace import TraceConfig  # noqa: E402
 from algt.metrics import graph_arrays  # noqa: E402
 from algt.metrics.core import evaluate_arrays  # noqa: E402
 from algt.metrics.full import evaluate_full_arrays  # noqa: E402
@@ -97,9 +96,9 @@ def main() -> None:
     lane_xy, lane_heading = lane_points(gt, 2.0)
     tree = cKDTree(lane_xy)
     image = load_aerial_image(args.image or state["identity"]["image"]).rgb
-    # the run's settings, but today's tracer defaults: the field graph is traced again from the evidence
+    # the run's own settings (its tracer included): the field graph is traced again from the evidence
     saved = {k: v for k, v in state["config"].items() if k in {f.name for f in dataclasses.fields(MapConfig)}}
-    config = MapConfig(**{**saved, "trace": TraceConfig()})
+    config = MapConfig(**saved)
     seeds = [tuple(p) for p in state["seeds"]] or [tuple(p) for p in state["driven"]]
     driven = [tuple(p) for p in state["driven"]]
     print(f"{args.tile}: {len(seeds)} seeds, {len(driven)} driven poses, GT {gt.number_of_nodes()} nodes")

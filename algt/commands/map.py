@@ -68,6 +68,8 @@ class _MapHelp(argparse.RawDescriptionHelpFormatter):
         from algt.mapping.pipeline import ORACLE_SEEDING
 
         values = {"model_merge_radius": ModelDriver.default_merge_radius, "oracle_seeding": ORACLE_SEEDING,
+                  "model_aggregation": ModelDriver.default_aggregation,
+                  "oracle_aggregation": OracleDriver.default_aggregation,
                   "oracle_merge_radius": OracleDriver.default_merge_radius, "seeding_rules": " or ".join(SEEDING_RULES),
                   "aggregation_rules": " or ".join(MAP_AGGREGATION_RULES)}
         defaults = {f.name: f.default for f in dataclasses.fields(MapConfig)}
@@ -112,9 +114,10 @@ def add_arguments(parser) -> None:
                              "regressor): seeds, driven leaves and kept nodes need this lane probability, "
                              "the candidates' stitched context-lane masks (default %(default)s; 0: off)")
     parser.add_argument("--aggregation", metavar="RULE",
-                        help="%(aggregation_rules)s (default %(default)s); merge: the graph of the fused "
-                             "predictions; field: lanes traced along the accumulated evidence of every prediction "
-                             "(smooth, one way, each lane once; docs/mapping.md)")
+                        help="%(aggregation_rules)s (default %(model_aggregation)s with a model, "
+                             "%(oracle_aggregation)s with --oracle); merge: the graph of the fused "
+                             "predictions; field: lanes traced along the accumulated evidence of every prediction, "
+                             "where several predictions agree (smooth, one way, each lane once; docs/mapping.md)")
     parser.add_argument("--merge-radius", type=float,
                         help="node fusion radius in px (default %(model_merge_radius)s with a model, whose "
                              "predictions of one lane from different poses lie a few px apart; "

@@ -24,9 +24,7 @@ Seeding rules (``MapConfig.seeding``):
   head or ego-lane regressor: :class:`ModelDriver` passes them on) also fills the support's lane
   probability from the same candidates, and seeds, driven leaves and kept nodes then also need a
   lane probability >= ``lane_min_prob`` (0: off): the lane mask says where lanes are, the votes
-  which way they run. With ``one_way``, seeds, leaves and kept nodes also need at least as much
-  support along their direction as the poses gave against it at the same place
-  (:meth:`LaneSupport.against`): a lane runs one way.
+  which way they run.
 - ``"grid"``: every candidate pose is a seed and every prediction is merged whole (the first rule;
   a pose whose crop shows no lane gives the model's best guess, the oracle driver nothing).
 
@@ -84,31 +82,32 @@ class MapConfig:
     max_poses: int = 20000
     batch_size: int = 16
     margin: int = 8  # poses closer than this to the image border are not driven
-    revisit_radius: float = 20.0  # a pose this close to a driven one ...
+    revisit_radius: float = 12.0  # a pose this close to a driven one ...
     revisit_angle: float = 0.6  # ... with a heading this close is not driven again
-    covered_radius: float = 16.0  # a pose on a lane mapped already (a node this close, not behind
-    #                               it, with an outgoing edge within revisit_angle) is not driven
+    covered_radius: float = 0.0  # > 0: a pose on a lane mapped already (a node this close, not behind it,
+    #                              with an outgoing edge within revisit_angle) is not driven; 0: off, every
+    #                              lane is predicted from several poses, which the field's consensus needs
     checkpoint_every: int = 4  # batches between state checkpoints
     seeding: str = "consensus"  # "consensus" or "grid" (module docstring)
     seed_min_support: float = 0.065  # consensus: a support peak this high is a seed
     keep_min_support: float = 0.01  # consensus: a predicted path is cut where its support drops below
     leaf_min_support: float = 0.05  # consensus: a leaf with less support is not driven on
     lane_min_prob: float = 0.3  # consensus with a lane-mask model: nodes, leaves and seeds need this lane probability
-    one_way: bool = False  # consensus: seeds, leaves and kept nodes need more support along than against
     seed_nms_radius: float = 16.0  # consensus: px between seeds of similar direction
     support_cell: float = 8.0  # LaneSupport grid (px), direction bins, window (cells)
     support_bins: int = 8
     support_box: int = 3
-    aggregation: str = "merge"  # "field": lanes traced along the accumulated evidence; "merge": the fused graph
+    aggregation: str | None = None  # "field": lanes traced along the accumulated evidence; "merge": the
+    #                                 fused graph; None: the driver's default_aggregation
     field_cell: float = 2.0  # LaneField grid (px), direction bins, smoothing (px)
     field_bins: int = 24
     field_sigma: float = 2.0
-    trace: TraceConfig = field(default_factory=TraceConfig)
+    trace: TraceConfig | None = None  # the field's tracer; None: the driver's default_trace
 
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
             raise ValueError(f"unknown seeding rule {self.seeding!r}; choose one of {SEEDING_RULES}")
-        if self.aggregation not in MAP_AGGREGATION_RULES:
+        if self.aggregation is not None and self.aggregation not in MAP_AGGREGATION_RULES:
             raise ValueError(f"unknown aggregation {self.aggregation!r}; choose one of {MAP_AGGREGATION_RULES}")
         if isinstance(self.trace, dict):  # from a saved state or a summary
             self.trace = TraceConfig(**self.trace)
@@ -125,8 +124,9 @@ class MapConfig:
 
 
 class Driver(Protocol):
-    """Successor graphs (ROI pixels) for a batch of context crops and their poses; a driver may set
-    ``default_merge_radius`` (px), the fusion radius of a run whose config leaves it None (else 6)."""
+    """Successor graphs (ROI pixels) for a batch of context crops and their poses. A driver may set
+    what a run whose config leaves them None uses: ``default_merge_radius`` (px, else 6),
+    ``default_aggregation`` (else "merge") and ``default_trace`` (a :class:`TraceConfig`)."""
 
     def predict(self, contexts: np.ndarray, poses: Sequence[Pose]) -> list[nx.DiGraph]: ...
 
@@ -142,6 +142,11 @@ class ModelDriver:
     # oracle's merges those near-duplicates (README "algt map": 6 -> 10 px on the seed-0 tiles,
     # GEO precision +0.04, APLS +0.04)
     default_merge_radius = 10.0
+    # a model's single predictions are noisy: the lanes the predictions of several poses agree on
+    # (docs/mapping.md: on the tuning worlds the field at 2 votes doubles TOPO precision and halves the
+    # off-lane, wrong-way and duplicated edges of the fused graph)
+    default_aggregation = "field"
+    default_trace = TraceConfig(seed_strength=2.0, stop_strength=0.5)
 
     def __init__(self, model, postprocess: Callable, device):
         from algt.data.view import view_extent  # loads torch: kept out of 'algt map --help'
@@ -178,6 +183,9 @@ class OracleDriver:
     # GT paths agree exactly; a wider radius fuses lanes that meet at junctions (10 px: APLS 0.847 -> 0.807
     # on the seed-0 austin tile)
     default_merge_radius = 6.0
+    # exact predictions: the fused graph is the GT's own nodes; a lane one pose saw counts (one vote)
+    default_aggregation = "merge"
+    default_trace = TraceConfig()
 
     def __init__(self, gt: nx.DiGraph, snap_radius: float = 68.0, max_angle: float = math.pi / 3):
         self.gt = gt
@@ -248,8 +256,10 @@ class MapRun:
 
     def __post_init__(self):
         h, w = self.image.shape[:2]
-        if self.config.merge_radius is None:
-            self.config = replace(self.config, merge_radius=float(getattr(self.driver, "default_merge_radius", 6.0)))
+        resolved = {"merge_radius": float(getattr(self.driver, "default_merge_radius", 6.0)),
+                    "aggregation": getattr(self.driver, "default_aggregation", "merge"),
+                    "trace": getattr(self.driver, "default_trace", TraceConfig())}
+        self.config = replace(self.config, **{k: v for k, v in resolved.items() if getattr(self.config, k) is None})
         self.reader = array_reader(self.image)
         self.graph = GlobalGraph(self.config.merge_radius)
         grid = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings, self.config.margin)
@@ -341,8 +351,8 @@ class MapRun:
         budget = self.config.max_poses - len(self.driven)
         while self.queue and len(batch) < min(self.config.batch_size, budget):
             pose = self.queue.pop()
-            if self.graph.covered(pose[0], pose[1], pose[2], self.config.covered_radius,
-                                  self.config.revisit_angle):
+            if self.config.covered_radius > 0 and self.graph.covered(
+                    pose[0], pose[1], pose[2], self.config.covered_radius, self.config.revisit_angle):
                 continue
             if not self._was_driven(pose):
                 self._mark_driven(pose)
@@ -370,13 +380,18 @@ class MapRun:
                 ux, uy = self.graph.position(u)
                 dx, dy = dx + x - ux, dy + y - uy
             pose = (x, y, math.atan2(dy, dx))
-            if self.support is not None and (self.support.value(*pose) < self.config.leaf_min_support
-                                             or not self._on_lanes(np.array([[x, y]]))[0]
-                                             or not self._one_way(np.array([[x, y]]), np.array([pose[2]]))[0]):
-                continue  # consensus: the predictions do not agree on a lane going on from here
-            if self._inside(x, y) and not self._was_driven(pose):
+            if self._accept(pose):
                 poses.append(pose)
         return poses
+
+    def _accept(self, pose: Pose) -> bool:
+        """Whether a new pose is driven: inside the image, not driven already and, with consensus,
+        where the predictions agree on a lane going on in its direction."""
+        x, y, _ = pose
+        if self.support is not None and (self.support.value(*pose) < self.config.leaf_min_support
+                                         or not self._on_lanes(np.array([[x, y]]))[0]):
+            return False  # consensus: the predictions do not agree on a lane going on from here
+        return self._inside(x, y) and not self._was_driven(pose)
 
     def _vote(self) -> int:
         """Consensus seeding: predict one batch of candidate poses into the lane support; after the
@@ -395,18 +410,10 @@ class MapRun:
             self.support.finalize()
             seeds = self.support.seeds(self.config.seed_min_support, self.config.seed_nms_radius, self.config.margin)
             xy = np.array([s[:2] for s in seeds], dtype=np.float64).reshape(-1, 2)
-            ok = self._on_lanes(xy) & self._one_way(xy, np.array([s[2] for s in seeds], dtype=np.float64))
-            self.seeds = [s for s, good in zip(seeds, ok) if good]
+            self.seeds = [s for s, good in zip(seeds, self._on_lanes(xy)) if good]
             self.queue = self.seeds[::-1]
         self.elapsed += time.perf_counter() - t0
         return len(batch)
-
-    def _one_way(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
-        """Whether the support along ``heading`` at ``xy`` (N, 2) is at least the support against it
-        (:meth:`LaneSupport.against`; all True unless ``one_way``)."""
-        if self.support is None or not self.config.one_way:
-            return np.ones(len(xy), dtype=bool)
-        return self.support.values(xy, heading) >= self.support.against(xy, heading)
 
     def _on_lanes(self, xy: np.ndarray) -> np.ndarray:
         """Whether the lane probability at ``xy`` (N, 2) image px is >= ``lane_min_prob`` (all True
@@ -434,8 +441,8 @@ class MapRun:
             return nx.DiGraph()
         xy = np.asarray(xy, dtype=np.float64)
         values = self.support.values(xy, np.asarray(heading))
-        ok = self._on_lanes(xy) & self._one_way(xy, np.asarray(heading))
-        supported = {n for n, v, good in zip(nodes, values, ok) if v >= self.config.keep_min_support and good}
+        on_lanes = self._on_lanes(xy)
+        supported = {n for n, v, ok in zip(nodes, values, on_lanes) if v >= self.config.keep_min_support and ok}
         # each path is cut at its first unsupported node: what stays hangs together from its start
         stack = [n for n in supported if graph.in_degree(n) == 0]
         keep = set(stack)

@@ -152,22 +152,6 @@ class LaneSupport:
         out[ok] = self._support[row[ok].astype(np.int64), col[ok].astype(np.int64), b]
         return out
 
-    def against(self, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
-        """The vote fraction of the cell itself (no window) against ``heading`` at points ``xy`` (N, 2):
-        what the poses predicted there in the opposite direction. A lane runs one way: where this
-        exceeds :meth:`values` the predictions say the traffic runs the other way (the window of
-        :meth:`values` forgives a path one cell off; this one does not reach the opposite lane of a
-        two-way road, a lane width away)."""
-        if self._support is None:
-            raise RuntimeError("finalize() the lane support first")
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        col, row = np.floor(xy[:, 0] / self.cell), np.floor(xy[:, 1] / self.cell)
-        ok = np.isfinite(col) & np.isfinite(row) & (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
-        out = np.zeros(len(xy), dtype=np.float64)
-        b = self._bin(np.asarray(heading, dtype=np.float64).reshape(-1)[ok] + math.pi)
-        out[ok] = self._ratio[row[ok].astype(np.int64), col[ok].astype(np.int64), b]
-        return out
-
     def value(self, x: float, y: float, heading: float) -> float:
         return float(self.values(np.array([[x, y]]), np.array([heading]))[0])
 

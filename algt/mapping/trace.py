@@ -53,7 +53,7 @@ class TraceConfig:
     normal_search: float = 5.0
     max_turn: float = 0.3
     gap_steps: int = 2
-    smooth_iterations: int = 3
+    smooth_iterations: int = 10
     spacing: float = 13.0
     min_length: float = 40.0
     max_lane_steps: int = 5000

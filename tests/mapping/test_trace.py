@@ -132,3 +132,55 @@ def test_resumed_field_map_equals_the_uninterrupted_one(tile, tmp_path):
     a, b = full.lane_graph(), resumed.lane_graph()
     assert sorted(a.edges) == sorted(b.edges)
     assert np.allclose([a.nodes[n]["pos"] for n in sorted(a)], [b.nodes[n]["pos"] for n in sorted(b)])
+
+
+class NoisyOracle(OracleDriver):
+    """The oracle's successor graphs with a model's faults: nodes off by ~1.5 px, and every other
+    pose adds a confident straight path in a random direction (a hallucination, ROI px)."""
+
+    default_merge_radius = 10.0
+    default_aggregation = "field"
+    default_trace = TraceConfig(seed_strength=2.0, stop_strength=0.5)
+
+    def __init__(self, gt):
+        super().__init__(gt)
+        self.rng = np.random.default_rng(0)
+
+    def predict(self, contexts, poses):
+        out = []
+        for graph in super().predict(contexts, poses):
+            graph = nx.convert_node_labels_to_integers(graph)
+            for n in graph.nodes:
+                graph.nodes[n]["pos"] = np.asarray(graph.nodes[n]["pos"], dtype=np.float64) + self.rng.normal(0, 1.5, 2)
+            if self.rng.random() < 0.5:
+                angle = self.rng.uniform(-math.pi, 0.0)
+                start = len(graph)
+                for k in range(10):
+                    graph.add_node(start + k, pos=np.array([128.0, 255.0]) + 12.0 * k * np.array([math.cos(angle), math.sin(angle)]))
+                    if k:
+                        graph.add_edge(start + k - 1, start + k)
+            out.append(graph)
+        return out
+
+
+def test_a_model_driver_maps_by_field_and_the_field_keeps_what_predictions_agree_on(tile):
+    image, gt = tile
+    run = MapRun(image, NoisyOracle(gt), MapConfig(seeding="grid"))
+    assert run.config.aggregation == "field" and run.config.trace == NoisyOracle.default_trace
+    assert run.config.merge_radius == 10.0
+    run.run()
+    field = map_quality(run.lane_graph(), gt)
+    merged = map_quality(run.graph.to_networkx(), gt)
+    assert merged["off_lane"] > 0.05  # the hallucinations are merged ...
+    assert field["off_lane"] < 0.25 * merged["off_lane"]  # ... and the field drops what one pose alone drew
+    assert field["duplicated"] < 0.5 * merged["duplicated"] + 0.01
+    assert field["jitter_deg_per_10px"] < merged["jitter_deg_per_10px"]
+
+
+def test_the_oracle_maps_by_merge_and_settings_given_are_kept(tile):
+    image, gt = tile
+    assert MapRun(image, OracleDriver(gt), MapConfig()).config.aggregation == "merge"
+    assert MapRun(image, OracleDriver(gt), MapConfig()).config.trace == TraceConfig()
+    given = MapConfig(aggregation="field", trace=TraceConfig(step=5.0), merge_radius=7.0)
+    config = MapRun(image, NoisyOracle(gt), given).config
+    assert (config.aggregation, config.trace.step, config.merge_radius) == ("field", 5.0, 7.0)
