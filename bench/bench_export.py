@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import tempfile
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from benchlib import median_time
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,17 +36,6 @@ def _checkpoint(config: str, folder: Path) -> Path:
     save_checkpoint(path, model=models.build_model(dict(cfg["model"])), optimizer=None, scheduler=None, step=0,
                     config=cfg)
     return path
-
-
-def _median_seconds(fn, repeats: int, warmup: int = 2) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> int:
@@ -87,8 +76,8 @@ def main() -> int:
         row = {"batch": batch, "max_abs_diff": diff}
         for name, predictor in runtimes.items():
             with torch.no_grad():
-                net = _median_seconds(lambda: predictor.model(images), args.repeats)
-                full = _median_seconds(lambda: predictor.predict_many(crops, batch_size=batch), args.repeats)
+                net = median_time(lambda: predictor.model(images), args.repeats, warmup=2)
+                full = median_time(lambda: predictor.predict_many(crops, batch_size=batch), args.repeats, warmup=2)
             row[f"{name}_network_ms"] = 1000 * net / batch
             row[f"{name}_predict_ms"] = 1000 * full / batch
         rows.append(row)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from benchlib import median_time
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -54,16 +55,6 @@ def build_driver(checkpoint: str | None, device: torch.device):
         torch.manual_seed(0)
         model, postprocess = models.build_model(dict(cfg["model"])).eval(), models.build_postprocess(cfg)
     return ModelDriver(model, postprocess, device), model
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def forward_levers(model: torch.nn.Module, crops: np.ndarray, rounds: int) -> None:

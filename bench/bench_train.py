@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from benchlib import best_time, median_time
 from torch.utils.flop_counter import FlopCounterMode
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,12 +41,7 @@ def matmul_peak_flops(dtype: torch.dtype = torch.float32, n: int = 2048, repeats
     """Best observed ``dtype`` matmul throughput (FLOP/s) of two n x n matrices."""
     a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
     a @ b
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        a @ b
-        best = min(best, time.perf_counter() - t)
-    return 2 * n**3 / best
+    return 2 * n**3 / best_time(lambda: a @ b, repeats=repeats)
 
 
 def fake_batch(batch: int, n_cp: int, side: int, seed: int = 0):
@@ -55,14 +51,6 @@ def fake_batch(batch: int, n_cp: int, side: int, seed: int = 0):
     targets = [{"points": torch.rand(3, n_cp, 2, generator=g), "sdf_context": torch.rand(side, side, generator=g),
                 "sdf_ego_context": torch.rand(side, side, generator=g)} for _ in range(batch)]
     return images, targets
-
-
-def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    t = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return (time.perf_counter() - t) / repeats
 
 
 class Lever:
@@ -156,8 +144,8 @@ def bench_config(path: Path, levers: list[str], steps: int, rounds: int) -> None
     model = base.model.eval()
     with torch.inference_mode():  # inference from whole 512 context crops, as algt predict gives them
         one, sixteen = torch.rand(1, 3, 512, 512), torch.rand(16, 3, 512, 512)
-        infer1 = timed(lambda: model(one), 3)
-        infer16 = timed(lambda: model(sixteen), 1)
+        infer1 = median_time(lambda: model(one), 3)
+        infer16 = median_time(lambda: model(sixteen), 1)
     rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"  inference       {infer1 * 1000:8.1f} ms/crop at batch 1, {infer16 * 1000 / 16:.1f} ms/crop at batch 16")
     print(f"  peak memory     {rss_mib:8.0f} MiB (process max RSS so far, all levers)")

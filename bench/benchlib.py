@@ -20,6 +20,18 @@ def roc_auc(label, score) -> float:
     return float((ranks[label].sum() - n1 * (n1 + 1) / 2) / (n1 * n0)) if n1 and n0 else float("nan")
 
 
+def median_time(fn: Callable, repeats: int, warmup: int = 1) -> float:
+    """The median wall time (seconds) of ``repeats`` calls ``fn()``, after ``warmup`` calls."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(max(1, repeats)):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def best_time(fn: Callable, *args, repeats: int = 1) -> float:
     """The shortest wall time (seconds) of ``repeats`` calls ``fn(*args)``."""
     best = float("inf")

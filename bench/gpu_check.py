@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import torch
+from benchlib import median_time
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,13 +58,8 @@ def sync(device):
 
 
 def timed(fn, repeats: int, device) -> float:
-    fn()
-    sync(device)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    sync(device)
-    return (time.perf_counter() - start) / repeats
+    """Median seconds of ``fn()`` with the device synchronised after each call."""
+    return median_time(lambda: (fn(), sync(device)), repeats)
 
 
 def main() -> int:

@@ -1,4 +1,5 @@
-"""Fault injection shared by the tests: a file whose first write half-lands, then fails with ENOSPC."""
+"""Fault injection shared by the tests: a file whose first write half-lands, then fails with ENOSPC;
+the CLI run as a bad-input test sees it (exit status, argparse's usage errors included)."""
 
 from __future__ import annotations
 
@@ -24,3 +25,13 @@ class DiskFullFile:
 
     def __exit__(self, *exc):
         self.real.close()
+
+
+def run_cli(argv: list[str]) -> int:
+    """``algt ARGV``'s exit status, argparse's usage errors (SystemExit) included."""
+    from algt.cli import main
+
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse usage errors
+        return exc.code

@@ -19,10 +19,9 @@ import torch
 
 from algt import fileio, models
 from algt.checkpoint import save_checkpoint
-from algt.cli import main
 from algt.config import load_config
 from helpers_engine import TINY_MODEL, line_graph, make_sample, write_samples
-from helpers_faults import DiskFullFile
+from helpers_faults import DiskFullFile, run_cli
 
 
 
@@ -229,13 +228,6 @@ def _inject(monkeypatch, fault):
         monkeypatch.setattr(fileio, "os", _OsProxy(open=refuse))
 
 
-def _run(argv):
-    try:
-        return main(argv)
-    except SystemExit as exc:  # argparse usage errors
-        return exc.code
-
-
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_bad_input(case, inputs, tmp_path, monkeypatch, capfd):
     template, fragment, absent, fault = CASES[case]
@@ -250,7 +242,7 @@ def test_bad_input(case, inputs, tmp_path, monkeypatch, capfd):
     before = sorted(p.name for p in tmp_path.iterdir())
     _inject(monkeypatch, fault)
     capfd.readouterr()
-    rc = _run(argv)
+    rc = run_cli(argv)
     err = capfd.readouterr().err.strip()  # the file descriptor: a C library's own line shows here too
     assert rc == 2, f"{case}: exit code {rc}, stderr: {err}"
     lines = err.splitlines()

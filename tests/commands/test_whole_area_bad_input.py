@@ -36,7 +36,6 @@ import torch
 
 from algt import models
 from algt.checkpoint import save_checkpoint
-from algt.cli import main
 from algt.config import load_config
 from algt.data.synthetic.full import ANNOTATIONS_FILE, read_manifest, write_full_tiles
 from algt.fileio import directory_lock
@@ -44,6 +43,7 @@ from algt.graph.io import load_benchmark_pickle
 from algt.mapping import MapConfig
 from algt.mapping.drive import MapRun
 from helpers_engine import TINY_MODEL, write_samples
+from helpers_faults import run_cli
 
 TILE = "austin_0_39178_3232"  # tile 0 of seed 0 (write_full_tiles)
 MAP = "map {t}/img.png --oracle --gt {gt.pickle} --tile-id " + TILE + " --seeding grid --max-poses 1 --no-progress"
@@ -142,7 +142,7 @@ def _first_run(argv_template, then):
     """Run the map once (a state to resume), then ``then(t, inputs)`` changes something."""
     def setup(t, inputs):
         _with_ckpt(t, inputs)
-        assert _run(_fill(argv_template, t, inputs)) == 0
+        assert run_cli(_fill(argv_template, t, inputs)) == 0
         assert (t / "m" / "map-state.pkl").is_file() or (t / "m" / "tiles" / "plan.json").is_file()
         return then(t, inputs)
     return setup
@@ -397,19 +397,12 @@ def _fill(template, t, inputs):
     return shlex.split(text)
 
 
-def _run(argv):
-    try:
-        return main(argv)
-    except SystemExit as exc:  # argparse usage errors
-        return exc.code
-
-
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_whole_area_bad_input(case, inputs, tmp_path, capfd):
     template, code, fragment, absent, setup = CASES[case]
     check = setup(tmp_path, inputs) if setup else None
     capfd.readouterr()
-    rc = _run(_fill(template, tmp_path, inputs))
+    rc = run_cli(_fill(template, tmp_path, inputs))
     out, err = capfd.readouterr()  # the file descriptors: a C library's line would show here too
     assert rc == code, f"{case}: exit code {rc}, stderr: {err}"
     if code == 2:
