@@ -25,8 +25,9 @@ stable; it only matters for nodes at exactly equal distances). The official batc
 (``evaluate_paths_all``) calls a method that does not exist and never runs; algt pools tiles
 like the other tasks (mean per city, then over cities). Where the official code would raise, algt
 returns NaN: no walk of 50+ steps (it takes the first element of an empty list), no walk with a GT
-route (same), or a GT route of a single node (``interp1d`` needs two points; counted as a
-failure here). Both graphs get the Full-LGP preparation first (tile offset subtracted, predicted
+route (same), or a GT route of a single node for which the prediction has a route
+(``interp1d`` needs two points); a single-node GT route without a predicted route gets the
+penalty, as in the official code. Both graphs get the Full-LGP preparation first (tile offset subtracted, predicted
 nodes >= 50 px from every GT node removed): the benchmark does not say, and it keeps the three
 whole-tile tasks on the same graphs.
 
@@ -119,15 +120,17 @@ def planning_metrics(gt: GraphArrays, pred: GraphArrays, rng: np.random.Generato
             continue
         p0, p1 = gt.pos[start], gt.pos[node]
         route_gt = _route(g_gt, _nearest(gt.pos, p0, NEAREST), _nearest(gt.pos, p1, NEAREST))
-        if route_gt is None or len(route_gt) < 2:
+        if route_gt is None:
             results.append(None)
             continue
         route_pred = None
         if pred.num_nodes:
             route_pred = _route(g_pred, _nearest(pred.pos, p0, NEAREST), _nearest(pred.pos, p1, NEAREST))
         if route_pred is None or len(route_pred) < 2:
-            results.append((FAILED_DISTANCE, FAILED_DISTANCE))
+            results.append((FAILED_DISTANCE, FAILED_DISTANCE))  # a one-node GT route too, as the reference
             continue
+        if len(route_gt) < 2:
+            return nan  # the reference's interpolation of a one-node GT route raises: no score for the tile
         a, b = _resample(gt.pos[route_gt]), _resample(pred.pos[route_pred])
         d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=-1))
         results.append((float(d.min(axis=1).mean()), float(np.linalg.norm(a[-1] - b[-1]))))

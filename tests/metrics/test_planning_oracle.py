@@ -115,15 +115,12 @@ def _prediction(gt: nx.DiGraph, seed: int, drop_edges: float, drop_nodes: float)
 
 
 # Where a walk returns near its start, its GT route can be a single node: the reference then scores
-# a failed predicted route MMD = MED = 5000 px, where algt leaves that walk out of the means (its
-# docstring: "counted as a failure"); SR agrees. Seeds 2 and 5 hold such walks.
-SINGLE_NODE_GT_ROUTE = pytest.mark.xfail(strict=True, reason="algt.metrics.planning leaves a walk whose GT route "
-                                         "is one node out of MMD/MED; the reference penalises it with 5000 px")
+# a failed predicted route MMD = MED = 5000 px (seeds 2 and 5 hold such walks).
 
 
 @pytest.mark.parametrize("seed, drop_edges, drop_nodes", [
     (1, 0.0, 0.0), (6, 0.1, 0.1), (7, 0.3, 0.05), (4, 0.5, 0.2),
-    pytest.param(2, 0.15, 0.0, marks=SINGLE_NODE_GT_ROUTE), pytest.param(5, 0.15, 0.0, marks=SINGLE_NODE_GT_ROUTE)])
+    (2, 0.15, 0.0), (5, 0.15, 0.0)])
 def test_planning_metrics_equal_the_re_stated_reference(seed, drop_edges, drop_nodes):
     gt = _one_way_grid(seed=seed)
     pred = _prediction(gt, seed, drop_edges, drop_nodes)
