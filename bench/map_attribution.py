@@ -35,13 +35,12 @@ from algt.graph import wrap_angle  # noqa: E402
 from algt.graph.io import safe_load_pickle  # noqa: E402
 from algt.mapping import MapConfig, ModelDriver, OracleDriver  # noqa: E402
 from algt.mapping.drive import MapRun  # noqa: E402
-from algt.mapping.graph import GlobalGraph  # noqa: E402
 from algt.mapping.gt import gt_in_image_pixels, lane_points, load_tile_gt  # noqa: E402
 from algt.mapping.io import load_aerial_image  # noqa: E402
 from algt.mapping.quality import map_quality  # noqa: E402
 from algt.metrics import graph_arrays  # noqa: E402
 from algt.metrics.core import evaluate_arrays  # noqa: E402
-from algt.metrics.full import evaluate_full_arrays  # noqa: E402
+from algt.metrics.full import evaluate_full_arrays, parse_tile_id  # noqa: E402
 
 QUALITY = ("off_lane", "wrong_way", "duplicated", "cross_links", "jitter_deg_per_10px", "splits_per_km",
            "merges_per_km")
@@ -110,13 +109,9 @@ def main() -> None:
         s = per_pose_scores(image, sample, gt, args.checkpoint)
         print(f"  per pose ({s['poses']} on a lane): GEO {s['geo_precision']:.3f} / {s['geo_recall']:.3f}, "
               f"TOPO {s['topo_precision']:.3f} / {s['topo_recall']:.3f}, APLS {s['apls']:.3f}")
-    run = MapRun(image, OracleDriver(gt), config)  # only to rebuild the graphs from the saved state
-    run.graph, run.evidence = GlobalGraph.from_state(state["graph"]), list(state["evidence"])
-    if state["support"] is not None:
-        from algt.mapping.support import LaneSupport
-
-        run.support = LaneSupport.from_state(state["support"])
-    ox, oy = (int(v) for v in args.tile.split("_")[2:4])
+    # the saved run resumed (nothing left to drive): its fused graph, evidence and support
+    run = MapRun(image, OracleDriver(gt), config, Path(args.run) / "map-state.pkl", state["identity"])
+    _, _, ox, oy = parse_tile_id(args.tile)
     for rule in ("merge", "field"):
         run.config = dataclasses.replace(config, aggregation=rule)
         graph = run.lane_graph()

@@ -227,7 +227,6 @@ def _edge_array(graph: nx.DiGraph) -> np.ndarray:
     return np.asarray(out, dtype=np.float32).reshape(-1, 4)
 
 
-
 def _roi_affine(pose: Pose) -> np.ndarray:
     """2x3 affine image px -> ROI px of the crop at ``pose``."""
     m = ego_affine(*pose)

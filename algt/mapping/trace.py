@@ -72,7 +72,6 @@ class TraceConfig:
                              f"({self.seed_strength})")
 
 
-
 class _Nodes:
     """The traced nodes: positions, lane directions, lane of each, and a grid to find neighbours."""
 
