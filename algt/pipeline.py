@@ -192,6 +192,27 @@ def generate_demo_data(data_dir: Path, train_samples: int, eval_samples: int, wo
     return train_dir, eval_dir
 
 
+def start_demo_run(args, console) -> tuple:
+    """What ``algt demo`` and ``algt ablate`` do first with their arguments (``out``, ``quick``,
+    ``config``, ``overrides``, ``workers``, ``train_samples``, ``eval_samples``): check them and the
+    config (before anything is written), make the output directory, generate the data. Returns
+    ``(config_path, cfg, out_dir, train_dir, eval_dir)``."""
+    from algt.config import load_config
+    from algt.fileio import make_directory
+
+    plan = DEMO_PLANS["quick" if args.quick else "full"]
+    for flag, value in (("--workers", args.workers), ("--train-samples", args.train_samples),
+                        ("--eval-samples", args.eval_samples)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    config_path = args.config or str(configs_dir() / plan["config"])
+    cfg = load_config(config_path, list(args.overrides))
+    out_dir = make_directory(args.out)
+    train_dir, eval_dir = generate_demo_data(out_dir / "data", args.train_samples or plan["train_samples"],
+                                             args.eval_samples or plan["eval_samples"], args.workers, console)
+    return config_path, cfg, out_dir, train_dir, eval_dir
+
+
 def train_and_evaluate(cfg: Mapping, out_dir: Path, train_dir, eval_dir, console, workers: int = 1) -> dict:
     """Train ``cfg`` on ``train_dir`` (validating on ``eval_dir``) into ``out_dir/train`` (a fresh
     run), predict and score ``eval_dir``; writes ``out_dir/submission.pickle``.

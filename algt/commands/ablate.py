@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from algt.commands import add_plan_arguments
+
 HELP = "rerun the demo-scale training per representation (and backbone): an ablation table"
 DESCRIPTION = """\
 Trains the demo configuration once per variant on the same synthetic train split, scores each
@@ -43,9 +45,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true", help="the quick demo scale")
     parser.add_argument("--backbones", action="store_true", help="also vary the backbone (polyline-20)")
     parser.add_argument("--config", default=None, help="training config (default: the demo's)")
-    parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
-    parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")
-    parser.add_argument("--eval-samples", type=int, default=None, help="override the plan's eval split size")
+    add_plan_arguments(parser)
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every variant")
 
 
@@ -56,19 +56,10 @@ def run(args) -> int:
     from algt.config import load_config
     from algt.fileio import atomic_write, make_directory
     from algt.metrics import METRIC_LABELS, METRIC_NAMES
-    from algt.pipeline import DEMO_PLANS, configs_dir, generate_demo_data, train_and_evaluate, write_metrics
+    from algt.pipeline import start_demo_run, train_and_evaluate, write_metrics
 
     console = Console()
-    plan = DEMO_PLANS["quick" if args.quick else "full"]
-    for flag, value in (("--workers", args.workers), ("--train-samples", args.train_samples),
-                        ("--eval-samples", args.eval_samples)):
-        if value is not None and value < 1:
-            raise ValueError(f"{flag} must be >= 1, got {value}")
-    config = args.config or str(configs_dir() / plan["config"])
-    load_config(config, list(args.overrides))  # a bad config fails before anything is written
-    out_dir = make_directory(args.out)
-    train_dir, eval_dir = generate_demo_data(out_dir / "data", args.train_samples or plan["train_samples"],
-                                             args.eval_samples or plan["eval_samples"], args.workers, console)
+    config, _, out_dir, train_dir, eval_dir = start_demo_run(args, console)
     variants = dict(REPRESENTATION_VARIANTS)
     if args.backbones:
         variants.update({f"polyline-20, {k}": REPRESENTATION_VARIANTS["polyline-20"] + v

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+from algt.commands import add_plan_arguments
+
 HELP = "the main job: synthetic data -> train -> predict -> evaluate -> report (CPU, ~18 min)"
 DESCRIPTION = """\
 Generates a synthetic train and eval split, trains the demo configuration (configs/demo.yaml)
@@ -30,9 +32,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default="runs/demo", help="report directory (default runs/demo)")
     parser.add_argument("--quick", action="store_true", help="the ~3 minute version (400 + 50 samples, 640 steps at 96 px)")
     parser.add_argument("--config", default=None, help="training config (default configs/demo.yaml)")
-    parser.add_argument("--workers", type=int, default=2, help="processes for data generation (default 2)")
-    parser.add_argument("--train-samples", type=int, default=None, help="override the plan's train split size")
-    parser.add_argument("--eval-samples", type=int, default=None, help="override the plan's eval split size")
+    add_plan_arguments(parser)
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, as for 'algt train'")
 
 
@@ -40,23 +40,12 @@ def run(args) -> int:
     # here, not at the top: the CLI imports every command to build its parser; torch loads only when one runs
     from rich.console import Console
 
-    from algt.config import load_config
-    from algt.fileio import make_directory
-    from algt.pipeline import DEMO_PLANS, configs_dir, generate_demo_data, oracle_scores, train_and_evaluate, write_metrics
+    from algt.pipeline import oracle_scores, start_demo_run, train_and_evaluate, write_metrics
     from algt.report import write_demo_report
 
     console = Console()
     start = time.time()
-    plan = DEMO_PLANS["quick" if args.quick else "full"]
-    for flag, value in (("--workers", args.workers), ("--train-samples", args.train_samples),
-                        ("--eval-samples", args.eval_samples)):
-        if value is not None and value < 1:
-            raise ValueError(f"{flag} must be >= 1, got {value}")
-    config = args.config or str(configs_dir() / plan["config"])
-    cfg = load_config(config, list(args.overrides))  # a bad config fails before anything is written
-    out_dir = make_directory(args.out)
-    train_dir, eval_dir = generate_demo_data(out_dir / "data", args.train_samples or plan["train_samples"],
-                                             args.eval_samples or plan["eval_samples"], args.workers, console)
+    _, cfg, out_dir, train_dir, eval_dir = start_demo_run(args, console)
     result = train_and_evaluate(cfg, out_dir, train_dir, eval_dir, console, workers=args.workers)
     oracle = oracle_scores(result["annotations"], workers=args.workers)
     write_metrics(out_dir / "metrics.json", {"model": result["result"], "oracle_polyline20": oracle})
