@@ -124,6 +124,9 @@ def add_arguments(parser) -> None:
                              "%(oracle_merge_radius)s with --oracle)")
     parser.add_argument("--batch-size", type=int, help="poses predicted at once (default %(default)s)")
     parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES)
+    parser.add_argument("--amp", default="none", choices=("none", "bf16", "fp16"),
+                        help="the model's mixed precision (fp16: CUDA only). bf16 on a CPU with AVX-512 BF16: "
+                             "~1.3x faster, the map a little different (docs/mapping.md); default none (float32)")
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
     parser.add_argument("--d-max", type=float, default=None, help="override postprocess.d_max (pixels)")
     parser.add_argument("--tile-size", type=int, default=None,
@@ -177,9 +180,9 @@ def run(args) -> int:
         if not tiled:
             device = select_device(args.device)
         model, postprocess, _ = load_predictor(args.checkpoint, device, args.p_min, args.d_max)
-        driver = ModelDriver(model, postprocess, device)
+        driver = ModelDriver(model, postprocess, device, args.amp)
         identity = {"driver": "model", "checkpoint": str(Path(args.checkpoint).resolve()),
-                    "p_min": args.p_min, "d_max": args.d_max}
+                    "p_min": args.p_min, "d_max": args.d_max, "amp": args.amp}
         if args.gt:  # an input too: no output may replace it
             identity["gt"] = str(Path(args.gt).resolve())
 

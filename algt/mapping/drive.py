@@ -64,7 +64,7 @@ from algt.mapping.graph import GlobalGraph
 from algt.mapping.support import LaneSupport
 from algt.mapping.trace import TraceConfig, trace_lane_graph
 
-__all__ = ["MapConfig", "Driver", "ModelDriver", "OracleDriver", "MapRun", "seed_poses"]
+__all__ = ["MapConfig", "Driver", "ModelDriver", "OracleDriver", "MapRun", "seed_poses", "context_crops"]
 
 Pose = tuple[float, float, float]
 STATE_VERSION = 4
@@ -124,15 +124,22 @@ class MapConfig:
 
 
 class Driver(Protocol):
-    """Successor graphs (ROI pixels) for a batch of context crops and their poses. A driver may set
-    what a run whose config leaves them None uses: ``default_merge_radius`` (px, else 6),
-    ``default_aggregation`` (else "merge") and ``default_trace`` (a :class:`TraceConfig`)."""
+    """Successor graphs (ROI pixels) for a batch of context crops and their poses.
+
+    ``context_extent``: the side (px) of the central square of each 512 px context crop that the
+    driver reads (the run warps only that much of the image, :func:`context_crops`; 0: the driver
+    reads no pixels). A driver may set what a run whose config leaves them None uses:
+    ``default_merge_radius`` (px, else 6), ``default_aggregation`` (else "merge") and
+    ``default_trace`` (a :class:`TraceConfig`)."""
+
+    context_extent: int
 
     def predict(self, contexts: np.ndarray, poses: Sequence[Pose]) -> list[nx.DiGraph]: ...
 
 
 class ModelDriver:
-    """A trained ALGT model: the aggregated successor graph of each crop (batched inference), with
+    """A trained ALGT model: the aggregated successor graph of each crop (batched inference) from
+    the central ``context_extent`` px of its context (the model's view; a larger crop is cut to it), with
     the model's paths in its attributes (``graph.graph["scores"]`` (P,), ``graph.graph["points"]``
     (P, K, 2) ROI px); a model with lane masks adds its context-lane probability
     (``graph.graph["lane_prob"]``, (s, s), over the ``graph.graph["lane_extent"]`` px square at the
@@ -148,20 +155,32 @@ class ModelDriver:
     default_aggregation = "field"
     default_trace = TraceConfig(seed_strength=2.0, stop_strength=0.5)
 
-    def __init__(self, model, postprocess: Callable, device):
-        from algt.data.view import view_extent  # loads torch: kept out of 'algt map --help'
+    def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
+        # load torch: kept out of 'algt map --help'
+        from algt.data.view import view_extent
+        from algt.engine import autocast
+        from algt.models import inference_copy
 
-        self.model, self.postprocess, self.device = model, postprocess, device
-        self.lane_extent = float(view_extent(CONTEXT_SIZE, model.input_crop))  # context px its masks cover
+        autocast(device, amp)  # an unknown or unavailable precision fails here, before any output
+        self.model = inference_copy(model)  # BatchNorms folded: ~20 % faster, the same outputs up to rounding
+        self.postprocess, self.device, self.amp = postprocess, device, amp
+        self.context_extent = view_extent(CONTEXT_SIZE, model.input_crop)  # the context px the model sees
+        self.lane_extent = float(self.context_extent)  # ... and its lane masks cover
 
     def predict(self, contexts: np.ndarray, poses: Sequence[Pose]) -> list[nx.DiGraph]:
+        """``contexts`` (B, s, s, 3) uint8: context crops (s = 512) or their central
+        ``context_extent`` px (what :func:`context_crops` warps for this driver)."""
         import torch
 
         from algt.engine import predict_batch
 
+        side, extent = contexts.shape[1], self.context_extent
+        if side > extent:  # cut before the float conversion: 4x fewer pixels for a 256 px view
+            lo = (side - extent) // 2
+            contexts = contexts[:, lo:lo + extent, lo:lo + extent]
         images = torch.from_numpy(np.ascontiguousarray(contexts)).permute(0, 3, 1, 2).float().div(255.0)
         with torch.no_grad():
-            out = predict_batch(self.model, self.postprocess, images.to(self.device))
+            out = predict_batch(self.model, self.postprocess, images.to(self.device), self.amp)
         graphs = [p["graph"] for p in out]
         for graph, p in zip(graphs, out):
             # every path the model predicted, kept or not: (P,) existence scores, (P, K, 2) ROI px
@@ -186,6 +205,7 @@ class OracleDriver:
     # exact predictions: the fused graph is the GT's own nodes; a lane one pose saw counts (one vote)
     default_aggregation = "merge"
     default_trace = TraceConfig()
+    context_extent = 0  # reads the GT, not the image
 
     def __init__(self, gt: nx.DiGraph, snap_radius: float = 68.0, max_angle: float = math.pi / 3):
         self.gt = gt
@@ -218,6 +238,20 @@ class OracleDriver:
             roi = crop_to_roi(graph_to_frame(self.gt.subgraph(tree), _roi_affine((x, y, h))))
             out.append(roi)
         return out
+
+
+def context_crops(reader, poses: Sequence[Pose], extent: int = CONTEXT_SIZE) -> np.ndarray:
+    """The central ``extent`` px of the context crop at each pose: (B, extent, extent, C) from the
+    window ``reader`` (:func:`algt.data.extract.array_reader`); ``extent`` 512 is the whole crop
+    (:func:`algt.data.extract.ego_affine`), 0 gives (B, 0, 0, 3)."""
+    if extent <= 0:
+        return np.zeros((len(poses), 0, 0, 3), dtype=np.uint8)
+    crops = []
+    for pose in poses:
+        m = ego_affine(*pose)
+        m[:, 2] -= (CONTEXT_SIZE - extent) // 2
+        crops.append(warp_window(reader, m, size=extent))
+    return np.stack(crops)
 
 
 def _edge_array(graph: nx.DiGraph) -> np.ndarray:
@@ -260,6 +294,7 @@ class MapRun:
                     "trace": getattr(self.driver, "default_trace", TraceConfig())}
         self.config = replace(self.config, **{k: v for k, v in resolved.items() if getattr(self.config, k) is None})
         self.reader = array_reader(self.image)
+        self._extent = int(getattr(self.driver, "context_extent", CONTEXT_SIZE))
         self.graph = GlobalGraph(self.config.merge_radius)
         grid = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings, self.config.margin)
         self.support: LaneSupport | None = None
@@ -398,7 +433,7 @@ class MapRun:
         t0 = time.perf_counter()
         batch = [self.candidates.pop() for _ in range(min(self.config.batch_size, len(self.candidates)))]
         if batch:
-            contexts = np.stack([warp_window(self.reader, ego_affine(*pose)) for pose in batch])
+            contexts = context_crops(self.reader, batch, self._extent)
             for pose, roi_graph in zip(batch, self.driver.predict(contexts, batch)):
                 to_image = cv2.invertAffineTransform(_roi_affine(pose))
                 self.support.add(to_image, graph_to_frame(roi_graph, to_image))
@@ -463,8 +498,7 @@ class MapRun:
         batch = self._next_batch()
         if not batch:
             return 0
-        contexts = np.stack([warp_window(self.reader, ego_affine(*pose)) for pose in batch])
-        graphs = self.driver.predict(contexts, batch)
+        graphs = self.driver.predict(context_crops(self.reader, batch, self._extent), batch)
         new_poses: list[Pose] = []
         for pose, roi_graph in zip(batch, graphs):
             if roi_graph.number_of_nodes() == 0:

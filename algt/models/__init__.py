@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from algt.config import DEFAULTS
 
-__all__ = ["section", "num_control_points", "build_model", "build_criterion", "build_postprocess"]
+__all__ = ["section", "num_control_points", "build_model", "build_criterion", "build_postprocess", "inference_copy"]
 
 
 def section(cfg: dict | None, name: str) -> dict:
@@ -82,3 +82,19 @@ def build_postprocess(cfg: dict | None = None):
                          f"got keys {sorted(cfg)}")
     return PostProcess(Representation.from_config(section(cfg.get("model"), "model")),
                        **section(cfg.get("postprocess"), "postprocess"))
+
+
+def inference_copy(model):
+    """A copy of ``model`` for inference only (eval mode): the modules that can fuse their
+    layers for it (``fuse_for_inference``: EfficientNet-Lite0's BatchNorms folded into its convs)
+    do, and the weights are channels-last. The same outputs up to float rounding; ``model`` is
+    left as it was."""
+    import copy
+
+    import torch
+
+    fused = copy.deepcopy(model).eval()
+    for module in fused.modules():
+        if hasattr(module, "fuse_for_inference"):
+            module.fuse_for_inference()
+    return fused.to(memory_format=torch.channels_last)

@@ -26,9 +26,15 @@ BN_EPS = 1e-3
 
 
 class SameConv2d(nn.Conv2d):
-    """Conv2d with TensorFlow "SAME" padding (asymmetric for stride 2), computed per input size."""
+    """Conv2d with TensorFlow "SAME" padding (asymmetric for stride 2), computed per input size.
+    ``padded_inside``: the conv's own ``padding`` is used instead (set by
+    :meth:`EfficientNetLite0.fuse_for_inference` where SAME is symmetric: stride 1, odd kernel)."""
+
+    padded_inside = False
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.padded_inside:
+            return super().forward(x)
         pads = []
         for size, k, s in zip(x.shape[-1:-3:-1], self.kernel_size[::-1], self.stride[::-1]):
             total = max((math.ceil(size / s) - 1) * s + k - size, 0)
@@ -107,6 +113,26 @@ class EfficientNetLite0(nn.Module):
         for module in getattr(self, "frozen", ()):
             module.eval()
         return self
+
+    @torch.no_grad()
+    def fuse_for_inference(self) -> None:
+        """In place, for inference only (eval mode, frozen): every BatchNorm folded into the conv
+        before it, and the stride-1 convs padded by the conv itself (one op instead of three): the
+        same outputs up to float rounding, ~20 % faster on a CPU (docs/performance.md)."""
+        from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+        self.eval()
+        pairs = [(self, "_conv_stem", "_bn0"), (self, "_conv_head", "_bn1")]
+        for block in self._blocks:
+            pairs += [(block, "_expand_conv", "_bn0"), (block, "_depthwise_conv", "_bn1"), (block, "_project_conv", "_bn2")]
+        for owner, conv_name, bn_name in pairs:
+            if not isinstance(getattr(owner, bn_name, None), nn.BatchNorm2d):
+                continue  # no expansion conv in the first stage, or fused already
+            conv = fuse_conv_bn_eval(getattr(owner, conv_name), getattr(owner, bn_name))
+            if conv.stride == (1, 1) and all(k % 2 for k in conv.kernel_size):
+                conv.padding, conv.padded_inside = tuple(k // 2 for k in conv.kernel_size), True
+            setattr(owner, conv_name, conv)
+            setattr(owner, bn_name, nn.Identity())
 
     def forward(self, x: torch.Tensor, return_fine: bool = False):
         """-> features, or (features, [stage-2 output (B, 24, H/4, W/4), stage-3 output (B, 40, H/8, W/8)])

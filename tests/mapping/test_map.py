@@ -298,3 +298,49 @@ def test_map_config_takes_mapconfig_defaults_and_the_oracles_seeding():
     assert map_config(oracle=True, seeding="consensus").seeding == "consensus"
     with pytest.raises(ValueError, match="lane_min_prob must be in"):
         map_config(lane_min_prob=2.0)
+
+
+def test_the_run_warps_only_the_part_of_the_context_the_driver_reads(tile):
+    """context_crops(extent) is the centre of the whole context crop (up to the warp's fixed-point
+    rounding); a run hands its driver crops of the driver's context_extent; a model driver gives
+    the same graphs from the whole crops as from their centres."""
+    from algt import models
+    from algt.data.extract import array_reader, ego_affine, warp_window
+    from algt.mapping import ModelDriver
+    from algt.mapping.drive import context_crops
+
+    image = np.random.default_rng(3).integers(0, 255, (700, 600, 3), dtype=np.uint8)
+    reader = array_reader(image)
+    poses = [(100.0, 650.0, 0.3), (350.0, 20.0, -2.0), (580.0, 300.0, 3.1)]
+    whole = context_crops(reader, poses)
+    assert np.array_equal(whole, np.stack([warp_window(reader, ego_affine(*p)) for p in poses]))
+    centre = context_crops(reader, poses, 256).astype(int)
+    diff = np.abs(centre - whole[:, 128:384, 128:384].astype(int))
+    assert centre.shape == (3, 256, 256, 3) and diff.max() <= 8 and (diff > 0).mean() < 0.01
+    assert context_crops(reader, poses, 0).shape == (3, 0, 0, 3)
+
+    seen = []
+
+    class Recording(OracleDriver):
+        context_extent = 128
+
+        def predict(self, contexts, poses):
+            seen.append(contexts.shape[1:])
+            return super().predict(contexts, poses)
+
+    root, entry = tile
+    gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
+    run = MapRun(load_aerial_image(root / entry["image"]).rgb, Recording(gt), MapConfig(seeding="grid", max_poses=8))
+    run.run()
+    assert seen and set(seen) == {(128, 128, 3)}
+
+    torch.manual_seed(0)
+    cfg = load_config(None, TINY_MODEL + ["model.input_crop=256", "postprocess.p_min=0.0"])
+    model = models.build_model(dict(cfg["model"])).eval()
+    postprocess = models.build_postprocess({"model": dict(cfg["model"]), "postprocess": dict(cfg["postprocess"])})
+    driver = ModelDriver(model, postprocess, torch.device("cpu"))
+    assert driver.context_extent == 256
+    from_whole = driver.predict(whole, poses)
+    from_centre = driver.predict(np.ascontiguousarray(whole[:, 128:384, 128:384]), poses)
+    for a, b in zip(from_whole, from_centre):
+        assert np.array_equal(a.graph["points"], b.graph["points"]) and sorted(a.edges) == sorted(b.edges)

@@ -90,3 +90,31 @@ def test_efficientnet_lite0_frozen_stages_get_no_gradient_and_keep_their_statist
         create_backbone("efficientnet_lite0", frozen_stages=9)
     with pytest.raises(ValueError, match="does not take"):
         create_backbone("resnet18", frozen_stages=1)
+
+
+@pytest.mark.parametrize("output_stride", [32, 16])
+def test_efficientnet_lite0_fused_for_inference_gives_the_same_outputs_without_batchnorm(output_stride):
+    """BatchNorms folded into the convs and the stride-1 convs padded by the conv itself: the same
+    features (fine maps too) up to float rounding, at an odd input size (asymmetric SAME padding)."""
+    from algt.models import inference_copy
+
+    torch.manual_seed(0)
+    net = create_backbone("efficientnet_lite0", output_stride=output_stride)
+    for bn in (m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)):  # statistics away from 0 / 1
+        bn.running_mean.uniform_(-0.5, 0.5)
+        bn.running_var.uniform_(0.5, 2.0)
+        bn.weight.data.uniform_(0.5, 1.5)
+        bn.bias.data.uniform_(-0.2, 0.2)
+    net.eval()
+    fused = inference_copy(net)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())  # the original is left alone
+    padded_inside = [m for m in fused.modules() if getattr(m, "padded_inside", False)]
+    assert padded_inside and all(m.stride == (1, 1) for m in padded_inside)
+    x = torch.rand(2, 3, 75, 75)
+    with torch.no_grad():
+        want, got = net(x, return_fine=True), fused(x, return_fine=True)
+    assert got["features"].shape == want["features"].shape
+    torch.testing.assert_close(got["features"], want["features"], rtol=1e-4, atol=1e-4)
+    for a, b in zip(got["fine_features"], want["fine_features"]):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
