@@ -395,15 +395,9 @@ class MapRun:
 
     def _frontier(self, merged: list[int]) -> list[Pose]:
         """New poses at the merged nodes that are leaves of the global graph."""
-        out_nodes = {u for u, _ in self.graph.edges}
-        leaves = [n for n in dict.fromkeys(merged) if n not in out_nodes]
-        if not leaves:
-            return []
-        wanted = set(leaves)
-        incoming: dict[int, list[int]] = {}
-        for u, v in self.graph.edges:
-            if v in wanted:
-                incoming.setdefault(v, []).append(u)
+        succ, pred = self.graph.succ, self.graph.pred  # kept by the graph: no scan of all its edges per pose
+        leaves = [n for n in dict.fromkeys(merged) if not succ.get(n)]
+        incoming = {n: sorted(pred[n]) for n in leaves if pred.get(n)}
         poses = []
         for n in leaves:
             if n not in incoming:
