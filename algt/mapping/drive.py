@@ -158,10 +158,11 @@ class ModelDriver:
     def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
         # load torch: kept out of 'algt map --help'
         from algt.data.view import view_extent
-        from algt.engine import autocast
         from algt.models import inference_copy
 
-        autocast(device, amp)  # an unknown or unavailable precision fails here, before any output
+        if amp not in ("none", "bf16", "fp16") or (amp == "fp16" and device.type != "cuda"):
+            raise ValueError(f"amp {amp!r} is not available on {device.type}: choose none or bf16"
+                             + (" (fp16 needs a CUDA device)" if amp == "fp16" else ""))
         self.model = inference_copy(model)  # BatchNorms folded: ~20 % faster, the same outputs up to rounding
         self.postprocess, self.device, self.amp = postprocess, device, amp
         self.context_extent = view_extent(CONTEXT_SIZE, model.input_crop)  # the context px the model sees

@@ -292,6 +292,8 @@ CASES = {
                                   ["g.json"], _image),
     "map-ckpt-p-min-string": ("map {t}/img.png --checkpoint {pmin-string.pt} --out {t}/m", 2,
                               "postprocess.p_min must be a number", ["m"], _image),
+    "map-amp-fp16-on-cpu": ("map {t}/img.png --checkpoint {ckpt.pt} --device cpu --amp fp16 --out {t}/m", 2,
+                            "amp 'fp16' is not available on cpu: choose none or bf16", ["m"], _image),
     # 2. resume checks the content, not the path
     "map-resume-image-replaced": (MAP + " --out {t}/m", 2, "map-state.pkl: a run with other inputs", [],
                                   _first_run(MAP + " --out {t}/m", _replace_image)),
