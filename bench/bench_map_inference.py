@@ -1,8 +1,9 @@
 """Inference cost per pose of ``algt map``: :meth:`algt.mapping.ModelDriver.predict` at batch 1, 16, 64.
 
-The driver gets 512x512 context crops (the sample directory's, cycled) as ``algt map`` cuts them
-and returns one successor graph per pose (:func:`algt.engine.predict_batch`: the model's forward
-pass, then the post-processing: decoding and aggregating the paths). Prints ms per pose of the
+The driver gets 512x512 context crops (the sample directory's, cycled) and returns one successor
+graph per pose (:func:`algt.engine.predict_batch`: the forward pass of its inference copy of the
+model on the model's view, then the post-processing: decoding and aggregating the paths; ``algt
+map`` warps only the view, :func:`algt.mapping.drive.context_crops`). Prints ms per pose of the
 whole call and of the forward pass alone (the rest is the post-processing), the median over
 ``--repeats``; with ``--amp bf16`` also the forward pass under bf16 autocast and the largest
 difference of its scores and points from float32's.
@@ -57,18 +58,29 @@ def build_driver(checkpoint: str | None, device: torch.device):
     return ModelDriver(model, postprocess, device), model
 
 
-def forward_levers(model: torch.nn.Module, crops: np.ndarray, rounds: int) -> None:
-    """ms per pose of the forward pass: contiguous vs channels-last weights, fp32 vs bf16, interleaved."""
-    images = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float().div(255.0)
-    variants = {"contiguous fp32": (torch.contiguous_format, False), "channels-last fp32": (torch.channels_last, False),
-                "channels-last bf16": (torch.channels_last, True)}
+def to_images(crops: np.ndarray, extent: int) -> torch.Tensor:
+    """(B, S, S, 3) uint8 crops -> (B, 3, e, e) float images of their central ``extent`` px."""
+    lo = (crops.shape[1] - extent) // 2
+    return torch.from_numpy(np.ascontiguousarray(crops[:, lo:lo + extent, lo:lo + extent])).permute(0, 3, 1, 2).float().div(255.0)
+
+
+def forward_levers(model: torch.nn.Module, fused: torch.nn.Module, crops: np.ndarray, extent: int, rounds: int) -> None:
+    """ms per pose of the forward pass, interleaved: contiguous vs channels-last weights on the
+    whole 512 px crop, the model's view only (``extent`` px, converted before the float conversion,
+    as ModelDriver does), the inference copy (BatchNorms folded, ``algt.models.inference_copy``),
+    and that under bf16. The float conversion of the crops counts."""
+    variants = {"contiguous fp32": (model, torch.contiguous_format, crops.shape[1], False),
+                "channels-last fp32": (model, torch.channels_last, crops.shape[1], False),
+                "+ view only": (model, torch.channels_last, extent, False),
+                "+ BatchNorm folded": (fused, torch.channels_last, extent, False),
+                "+ bf16": (fused, torch.channels_last, extent, True)}
     times: dict[str, list[float]] = {name: [] for name in variants}
     for r in range(rounds + 1):  # round 0 warms each variant up
-        for name, (fmt, bf16) in variants.items():
-            model.to(memory_format=fmt)
+        for name, (net, fmt, side, bf16) in variants.items():
+            net.to(memory_format=fmt)
             with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 t = time.perf_counter()
-                model(images)
+                net(to_images(crops, side))
                 if r:
                     times[name].append(time.perf_counter() - t)
     print(f"\nforward pass at batch {len(crops)}, {rounds} alternating rounds (median):")
@@ -85,23 +97,20 @@ def main() -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--channels-last", action="store_true", help="the model's weights in channels-last order")
     parser.add_argument("--levers", type=int, default=0, metavar="BATCH",
-                        help="also time the forward pass at this batch with the weights contiguous / channels-last "
-                             "/ channels-last under bf16, alternating (median over --repeats rounds)")
+                        help="also time the forward pass at this batch: weights contiguous / channels-last on the "
+                             "whole crop, the model's view only, BatchNorms folded, bf16; alternating (median over "
+                             "--repeats rounds)")
     parser.add_argument("--amp", choices=("none", "bf16"), default="none",
                         help="also time the forward pass under bf16 autocast and compare its outputs")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device("cpu")
     driver, model = build_driver(args.checkpoint, device)
-    if args.channels_last:
-        model.to(memory_format=torch.channels_last)
     contexts = load_contexts(args.data, max(args.batches + [args.levers]))
     poses = [(256.0, 256.0, 0.0)] * len(contexts)  # the driver reads the crops; poses only pass through
     print(f"torch {torch.__version__}, {args.threads} thread(s); "
-          f"{'checkpoint ' + args.checkpoint if args.checkpoint else 'demo model, random weights'}"
-          f"{', channels-last weights' if args.channels_last else ''}")
+          f"{'checkpoint ' + args.checkpoint if args.checkpoint else 'demo model, random weights'}")
     print(f"| batch | predict ms/pose | forward ms/pose | post-processing ms/pose |"
           + (" bf16 forward ms/pose |" if args.amp == "bf16" else ""))
     print("|------:|----------------:|----------------:|------------------------:|"
@@ -109,18 +118,18 @@ def main() -> None:
     worst = {}
     for b in args.batches:
         crops = contexts[:b]
-        images = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float().div(255.0)
+        images = to_images(crops, driver.context_extent)  # what the driver's model gets
         total = median_time(lambda: driver.predict(crops, poses[:b]), args.repeats)
         with torch.inference_mode():
-            forward = median_time(lambda: model(images), args.repeats)
+            forward = median_time(lambda: driver.model(images), args.repeats)
         post = total - forward
         line = f"| {b:5d} | {total * 1000 / b:15.1f} | {forward * 1000 / b:15.1f} | {post * 1000 / b:23.1f} |"
         if args.amp == "bf16":
             with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-                half = median_time(lambda: model(images), args.repeats)
-                low = model(images)
+                half = median_time(lambda: driver.model(images), args.repeats)
+                low = driver.model(images)
             with torch.inference_mode():
-                full = model(images)
+                full = driver.model(images)
             for key in ("pred_logits", "pred_points"):
                 a, c = full[key].float(), low[key].float()
                 diff = (a.sigmoid() - c.sigmoid()) if key == "pred_logits" else (a - c) * 256
@@ -128,7 +137,7 @@ def main() -> None:
             line += f" {half * 1000 / b:20.1f} |"
         print(line)
     if args.levers:
-        forward_levers(model, contexts[: args.levers], args.repeats)
+        forward_levers(model, driver.model, contexts[: args.levers], driver.context_extent, args.repeats)
     if worst:
         print(f"bf16 vs float32: largest score difference {worst['pred_logits']:.4f}, "
               f"largest point difference {worst['pred_points']:.2f} ROI px")
