@@ -21,6 +21,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
+from algt.device import AMP_CHOICES, DEVICE_CHOICES
 from algt.graph import AGGREGATION_RULES, REPRESENTATIONS
 
 __all__ = ["DEFAULTS", "STAGE_DEFAULTS", "MEANINGS", "RESUME_FREE_KEYS", "describe", "load_config", "apply_overrides", "merge",
@@ -232,7 +233,7 @@ _CHOICES = {
     "model.representation": REPRESENTATIONS, "data.stream_split": ("train", "eval"),
     "model.anchors": ("none", "border"), "loss.points_loss": ("mse", "l1"),
     "model.exist_features": ("query", "path", "mask"), "postprocess.aggregation": AGGREGATION_RULES,
-    "train.amp": ("none", "bf16", "fp16"), "train.device": ("auto", "cpu", "cuda"), "train.best_mode": ("max", "min"),
+    "train.amp": AMP_CHOICES, "train.device": DEVICE_CHOICES, "train.best_mode": ("max", "min"),
 }
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list",
                dict: "a mapping"}

@@ -7,9 +7,10 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["DEVICE_CHOICES", "select_device"]
+__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "select_device"]
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda")
+AMP_CHOICES = ("none", "bf16", "fp16")  # autocast precisions (algt.engine.autocast); fp16 on CUDA only
 
 
 def select_device(choice: str = "auto", index: int = 0) -> torch.device:

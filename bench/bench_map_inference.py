@@ -27,6 +27,8 @@ import numpy as np
 import torch
 from benchlib import median_time
 
+from algt.mapping.drive import view_images
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -58,12 +60,6 @@ def build_driver(checkpoint: str | None, device: torch.device):
     return ModelDriver(model, postprocess, device), model
 
 
-def to_images(crops: np.ndarray, extent: int) -> torch.Tensor:
-    """(B, S, S, 3) uint8 crops -> (B, 3, e, e) float images of their central ``extent`` px."""
-    lo = (crops.shape[1] - extent) // 2
-    return torch.from_numpy(np.ascontiguousarray(crops[:, lo:lo + extent, lo:lo + extent])).permute(0, 3, 1, 2).float().div(255.0)
-
-
 def forward_levers(model: torch.nn.Module, fused: torch.nn.Module, crops: np.ndarray, extent: int, rounds: int) -> None:
     """ms per pose of the forward pass, interleaved: contiguous vs channels-last weights on the
     whole 512 px crop, the model's view only (``extent`` px, converted before the float conversion,
@@ -80,7 +76,7 @@ def forward_levers(model: torch.nn.Module, fused: torch.nn.Module, crops: np.nda
             net.to(memory_format=fmt)
             with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 t = time.perf_counter()
-                net(to_images(crops, side))
+                net(view_images(crops, side))
                 if r:
                     times[name].append(time.perf_counter() - t)
     print(f"\nforward pass at batch {len(crops)}, {rounds} alternating rounds (median):")
@@ -118,7 +114,7 @@ def main() -> None:
     worst = {}
     for b in args.batches:
         crops = contexts[:b]
-        images = to_images(crops, driver.context_extent)  # what the driver's model gets
+        images = view_images(crops, driver.context_extent)  # what the driver's model gets
         total = median_time(lambda: driver.predict(crops, poses[:b]), args.repeats)
         with torch.inference_mode():
             forward = median_time(lambda: driver.model(images), args.repeats)

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from algt.device import DEVICE_CHOICES, select_device
+from algt.device import AMP_CHOICES, DEVICE_CHOICES, select_device
 
 HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoPackage/overlay"
 DESCRIPTION = """\
@@ -124,7 +124,7 @@ def add_arguments(parser) -> None:
                              "%(oracle_merge_radius)s with --oracle)")
     parser.add_argument("--batch-size", type=int, help="poses predicted at once (default %(default)s)")
     parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES)
-    parser.add_argument("--amp", default="none", choices=("none", "bf16", "fp16"),
+    parser.add_argument("--amp", default="none", choices=AMP_CHOICES,
                         help="the model's mixed precision (fp16: CUDA only). bf16 on a CPU with AVX-512 BF16: "
                              "~1.3x faster, the map a little different (docs/mapping.md); default none (float32)")
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")

@@ -158,9 +158,10 @@ class ModelDriver:
     def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
         # load torch: kept out of 'algt map --help'
         from algt.data.view import view_extent
+        from algt.device import AMP_CHOICES
         from algt.models import inference_copy
 
-        if amp not in ("none", "bf16", "fp16") or (amp == "fp16" and device.type != "cuda"):
+        if amp not in AMP_CHOICES or (amp == "fp16" and device.type != "cuda"):
             raise ValueError(f"amp {amp!r} is not available on {device.type}: choose none or bf16"
                              + (" (fp16 needs a CUDA device)" if amp == "fp16" else ""))
         self.model = inference_copy(model)  # BatchNorms folded: ~20 % faster, the same outputs up to rounding
@@ -175,11 +176,7 @@ class ModelDriver:
 
         from algt.engine import predict_batch
 
-        side, extent = contexts.shape[1], self.context_extent
-        if side > extent:  # cut before the float conversion: 4x fewer pixels for a 256 px view
-            lo = (side - extent) // 2
-            contexts = contexts[:, lo:lo + extent, lo:lo + extent]
-        images = torch.from_numpy(np.ascontiguousarray(contexts)).permute(0, 3, 1, 2).float().div(255.0)
+        images = view_images(contexts, self.context_extent)
         with torch.no_grad():
             out = predict_batch(self.model, self.postprocess, images.to(self.device), self.amp)
         graphs = [p["graph"] for p in out]
@@ -253,6 +250,19 @@ def context_crops(reader, poses: Sequence[Pose], extent: int = CONTEXT_SIZE) -> 
         m[:, 2] -= (CONTEXT_SIZE - extent) // 2
         crops.append(warp_window(reader, m, size=extent))
     return np.stack(crops)
+
+
+def view_images(contexts: np.ndarray, extent: int):
+    """``contexts`` (B, s, s, 3) uint8 -> (B, 3, e, e) float tensor in [0, 1] of their central
+    ``extent`` px (e = min(extent, s)), cut before the float conversion (4x fewer pixels for a
+    256 px view of 512 px crops)."""
+    import torch
+
+    side = contexts.shape[1]
+    if side > extent:
+        lo = (side - extent) // 2
+        contexts = contexts[:, lo:lo + extent, lo:lo + extent]
+    return torch.from_numpy(np.ascontiguousarray(contexts)).permute(0, 3, 1, 2).float().div(255.0)
 
 
 def _edge_array(graph: nx.DiGraph) -> np.ndarray:
