@@ -5,14 +5,17 @@ the Hungarian matching, backward, clipping, fused AdamW; the model, optimizer an
 ``algt train`` builds them) on a fixed batch in the model's view, for each lever of ``--levers``:
 
 * ``base``: the config as it is;
+* ``before``: EfficientNet-Lite0's layers as they ran before 2026-12-21 (frozen layers not folded,
+  depthwise weight gradients by oneDNN: ``fold_frozen``, ``depthwise_weight_grad_as_conv``);
 * ``bf16``: ``train.amp=bf16`` (CPU autocast through oneDNN, float32 master weights);
 * ``compile``: ``torch.compile`` of the model (inductor; its compile time printed apart);
 * ``batchN`` (e.g. ``batch16``): a batch of N (samples/s is then the figure to compare);
-* any ``key=value`` config override (e.g. ``model.input_size=96``).
+* any ``key=value`` config override (e.g. ``model.input_size=96``);
+* several of them joined by ``+`` (e.g. ``batch16+model.frozen_stages=4``).
 
 The levers' timed rounds alternate (``--rounds``), so a load on a shared machine hits all of them
 alike; the figures are medians over the rounds. Then inference ms per crop at batch 1 and 16,
-peak memory, and the FLOPs of one training step (3 x the forward pass's, ``torch.utils.flop_counter``)
+peak memory, and the FLOPs of one training step (``torch.utils.flop_counter`` over a whole step)
 per second as a share of this CPU's float32 and bfloat16 matmul peaks (a 2048^3 matmul), measured
 in the same run (before every round and after the last, the best of them).
 
@@ -31,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from benchlib import best_time, median_time
+from benchlib import best_time, layers_as_before, median_time
 from torch.utils.flop_counter import FlopCounterMode
 
 REPO = Path(__file__).resolve().parents[1]
@@ -53,6 +56,14 @@ def fake_batch(batch: int, n_cp: int, side: int, seed: int = 0):
     return images, targets
 
 
+def conv_backward_flops(grad_out_shape, x_shape, w_shape, _bias, _stride, _padding, _dilation, transposed,
+                        _output_padding, _groups, output_mask, out_shape=None, **kwargs) -> int:
+    """A convolution's backward: the forward pass's FLOPs once per gradient asked (input, weight)."""
+    from torch.utils.flop_counter import conv_flop_count
+
+    return (int(output_mask[0]) + int(output_mask[1])) * conv_flop_count(x_shape, w_shape, grad_out_shape, transposed)
+
+
 class Lever:
     """One variant of a config's training step: its model, optimizer, criterion and batch."""
 
@@ -64,17 +75,22 @@ class Lever:
         from algt.training import build_training
 
         overrides = ["model.pretrained=false", "train.device=cpu"]  # weights do not change the speed
-        if name == "bf16":
-            overrides.append("train.amp=bf16")
-        elif name.startswith("batch"):
-            overrides.append(f"data.batch_size={int(name[5:])}")
-        elif "=" in name:
-            overrides.append(name)
-        elif name not in ("base", "compile"):
-            raise SystemExit(f"unknown lever {name!r} (base, bf16, compile, batchN or key=value)")
+        parts = name.split("+")
+        for part in parts:
+            if part == "bf16":
+                overrides.append("train.amp=bf16")
+            elif part.startswith("batch"):
+                overrides.append(f"data.batch_size={int(part[5:])}")
+            elif "=" in part:
+                overrides.append(part)
+            elif part not in ("base", "compile", "before"):
+                raise SystemExit(f"unknown lever {part!r} (base, before, bf16, compile, batchN or key=value, "
+                                 "joined by +)")
         self.name, self.cfg = name, load_config(path, overrides)
         self.stage = self.cfg["stages"][-1]
         self.model, self.optimizer, self.scheduler = build_training(self.cfg, torch.device("cpu"))
+        if "before" in parts:
+            layers_as_before(self.model)
         self.criterion = enter_stage(self.model, self.cfg, self.stage)
         m = self.cfg["model"]
         self.batch = int(self.cfg["data"]["batch_size"])
@@ -82,7 +98,7 @@ class Lever:
         self.batches = itertools.repeat(fake_batch(self.batch, num_control_points(m), self.side))
         self.step_model = self.model
         self.compile_s = None
-        if name == "compile":
+        if "compile" in parts:
             self.step_model = torch.compile(self.model)
             t = time.perf_counter()
             self.steps(2)
@@ -99,14 +115,14 @@ class Lever:
         return (time.perf_counter() - t) / n
 
     def train_flops(self) -> float:
-        """FLOPs of one training step of this lever's batch: 3 x the forward pass's (the backward pass
-        costs about twice the forward; an upper bound where stages are frozen). The counter's own
-        backward figure is not used: it counts a depthwise convolution's backward as a dense one's
-        (30x the forward on the demo's EfficientNet)."""
-        images, _ = next(self.batches)
-        with FlopCounterMode(display=False) as counter:
-            self.model(images)
-        return 3 * counter.get_total_flops()
+        """FLOPs of one training step of this lever's batch, counted by ``torch.utils.flop_counter``
+        over a whole step (forward, criterion, backward), so frozen layers count their forward
+        pass only. The counter's own formula for a convolution's backward counts a depthwise
+        convolution's weight gradient as a dense one's (30x the forward on the demo's EfficientNet);
+        here each gradient of a convolution costs what its forward pass costs, as it does."""
+        with FlopCounterMode(display=False, custom_mapping={torch.ops.aten.convolution_backward: conv_backward_flops}) as counter:
+            self.steps(1)
+        return counter.get_total_flops()
 
 
 def bench_config(path: Path, levers: list[str], steps: int, rounds: int) -> None:

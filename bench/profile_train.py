@@ -12,7 +12,7 @@ ms/step of the same steps is printed beside it.
 
   .venv/bin/algt synth /tmp/prof-data --samples 32 --seed 3 --split train
   .venv/bin/python bench/profile_train.py --data /tmp/prof-data [--config configs/demo.yaml] [--steps 20]
-      [--threads 2] [key=value ...]
+      [--threads 2] [--before] [--by-shape] [key=value ...]
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import torch
+from benchlib import layers_as_before
 from torch.autograd.profiler import record_function
 
 REPO = Path(__file__).resolve().parents[1]
@@ -102,12 +103,32 @@ def print_table(total: dict, own: dict, ops: list, step_ms: float, wall_ms: floa
         print(f"| {key:<40} | {ms:8.2f} | {count:10.0f} |")
 
 
+def print_convolutions(prof, steps: int, top: int = 12) -> None:
+    """The convolutions' forward and backward ops by input shapes (``--by-shape``), heaviest first."""
+    rows = [e for e in prof.key_averages(group_by_input_shape=True)
+            if e.key in ("aten::convolution_backward", "aten::mkldnn_convolution", "aten::_slow_conv2d_forward",
+                         "aten::_slow_conv2d_backward")]
+    rows.sort(key=lambda e: -e.self_cpu_time_total)
+    print("\nheaviest convolutions by shape (input, weight; self CPU time):\n")
+    print("| op                              |  ms/step | calls/step | input           | weight          |")
+    print("|---------------------------------|---------:|-----------:|-----------------|-----------------|")
+    for e in rows[:top]:
+        shapes = e.input_shapes
+        x, w = (shapes[1], shapes[2]) if e.key == "aten::convolution_backward" else (shapes[0], shapes[1])
+        print(f"| {e.key:<31} | {e.self_cpu_time_total / 1000 / steps:8.2f} | {e.count / steps:10.0f} "
+              f"| {'x'.join(map(str, x)):<15} | {'x'.join(map(str, w)):<15} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", required=True, help="a sample directory (algt synth DIR --split train)")
     parser.add_argument("--config", default=str(REPO / "configs/demo.yaml"))
     parser.add_argument("--steps", type=int, default=20, help="profiled steps (default 20)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--before", action="store_true",
+                        help="EfficientNet-Lite0's layers as before 2026-12-21's levers (benchlib.layers_as_before)")
+    parser.add_argument("--by-shape", action="store_true",
+                        help="also the convolutions' ops by input shape (the profiler records shapes)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -127,6 +148,8 @@ def main() -> None:
                                     *args.overrides])
     device = torch.device("cpu")
     model, optimizer, scheduler = build_training(cfg, device)
+    if args.before:
+        layers_as_before(model)
     stage = cfg["stages"][0]
     criterion = enter_stage(model, cfg, stage)
     for label, attr in FORWARD_PARTS:
@@ -148,7 +171,7 @@ def main() -> None:
     epoch = math.ceil(samples / batch) + 2
     first_epoch = run(0, epoch)  # fills the cache (data.cache) and warms the kernels up
     wall = run(epoch, args.steps) / args.steps
-    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU], record_shapes=args.by_shape) as prof:
         profiled = run(epoch + args.steps, args.steps) / args.steps
     total, own, ops = profile_rows(prof, args.steps)
     m = cfg["model"]
@@ -157,6 +180,8 @@ def main() -> None:
           f"{args.steps} profiled steps after a first epoch of {epoch} steps over {samples} samples "
           f"({first_epoch / epoch * 1000:.0f} ms/step with the PNG decoding)")
     print_table(total, own, ops, profiled * 1000, wall * 1000, "one training step (items cached)")
+    if args.by_shape:
+        print_convolutions(prof, args.steps)
 
 
 if __name__ == "__main__":

@@ -118,3 +118,49 @@ def test_efficientnet_lite0_fused_for_inference_gives_the_same_outputs_without_b
     torch.testing.assert_close(got["features"], want["features"], rtol=1e-4, atol=1e-4)
     for a, b in zip(got["fine_features"], want["fine_features"]):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
+
+
+def test_efficientnet_lite0_frozen_stages_run_folded_with_the_same_outputs_and_gradients():
+    """The frozen stem and stages run with their BatchNorms folded into the convs (computed per
+    call), the 5 x 5 depthwise weight gradients come from algt.models.depthwise: the same features,
+    fine maps and gradients of the trained layers as the plain layers (a network with nothing
+    frozen whose first layers are put in eval mode by hand, its gradients all by F.conv2d), also
+    after the weights are replaced. In float64: in training mode the trained layers' BatchNorms normalise by
+    the batch's statistics, which turns float32 rounding into differences of 1e-3."""
+    torch.manual_seed(0)
+    folded = create_backbone("efficientnet_lite0", output_stride=16, frozen_stages=3).double()
+    plain = create_backbone("efficientnet_lite0", output_stride=16).double()
+    for bn in (m for m in folded.modules() if isinstance(m, torch.nn.BatchNorm2d)):  # statistics away from 0 / 1
+        bn.running_mean.uniform_(-0.5, 0.5)
+        bn.running_var.uniform_(0.5, 2.0)
+        bn.weight.data.uniform_(0.5, 1.5)
+        bn.bias.data.uniform_(-0.2, 0.2)
+    plain.load_state_dict(folded.state_dict())
+    folded.train(), plain.train()
+    for module in [plain.body._conv_stem, plain.body._bn0, *plain.body._blocks[:folded.body.frozen_blocks]]:
+        module.eval()
+    for conv in plain.modules():  # the 5 x 5 depthwise weight gradients by F.conv2d (algt.models.depthwise in folded)
+        conv.depthwise_weight_grad_as_conv = False
+    assert folded.body.frozen_blocks == 5
+    frozen_bn_calls = []
+    for bn in (folded.body._bn0, folded.body._blocks[4]._bn2):
+        bn.register_forward_hook(lambda *_: frozen_bn_calls.append(1))
+    x = torch.rand(2, 3, 75, 75, dtype=torch.float64)
+    outs = []
+    for net in (folded, plain):
+        out = net(x, return_fine=True)
+        (out["features"].square().mean() + sum(f.mean() for f in out["fine_features"])).backward()
+        outs.append(out)
+    assert not frozen_bn_calls  # the frozen BatchNorms were folded, not run
+    torch.testing.assert_close(outs[0]["features"], outs[1]["features"])
+    for a, b in zip(outs[0]["fine_features"], outs[1]["fine_features"]):
+        torch.testing.assert_close(a, b)
+    for name in ("_conv_head.weight", "_blocks.5._depthwise_conv.weight", "_blocks.9._depthwise_conv.weight",
+                 "_blocks.11._depthwise_conv.weight", "_blocks.15._project_conv.weight"):
+        a, b = folded.body.get_parameter(name).grad, plain.body.get_parameter(name).grad
+        torch.testing.assert_close(a, b)
+    with torch.no_grad():
+        folded.body._blocks[2]._bn1.running_var.mul_(3.0)  # new weights are folded on the next call
+        plain.body._blocks[2]._bn1.running_var.mul_(3.0)
+        torch.testing.assert_close(folded(x, return_fine=True)["fine_features"][1],
+                                   plain(x, return_fine=True)["fine_features"][1])
