@@ -5,8 +5,6 @@ the Hungarian matching, backward, clipping, fused AdamW; the model, optimizer an
 ``algt train`` builds them) on a fixed batch in the model's view, for each lever of ``--levers``:
 
 * ``base``: the config as it is;
-* ``before``: EfficientNet-Lite0's layers as they ran before 2026-12-21 (frozen layers not folded,
-  depthwise weight gradients by oneDNN: ``fold_frozen``, ``depthwise_weight_grad_as_conv``);
 * ``bf16``: ``train.amp=bf16`` (CPU autocast through oneDNN, float32 master weights);
 * ``compile``: ``torch.compile`` of the model (inductor; its compile time printed apart);
 * ``batchN`` (e.g. ``batch16``): a batch of N (samples/s is then the figure to compare);
@@ -34,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from benchlib import best_time, layers_as_before, median_time
+from benchlib import best_time, median_time
 from torch.utils.flop_counter import FlopCounterMode
 
 REPO = Path(__file__).resolve().parents[1]
@@ -83,14 +81,12 @@ class Lever:
                 overrides.append(f"data.batch_size={int(part[5:])}")
             elif "=" in part:
                 overrides.append(part)
-            elif part not in ("base", "compile", "before"):
-                raise SystemExit(f"unknown lever {part!r} (base, before, bf16, compile, batchN or key=value, "
+            elif part not in ("base", "compile"):
+                raise SystemExit(f"unknown lever {part!r} (base, bf16, compile, batchN or key=value, "
                                  "joined by +)")
         self.name, self.cfg = name, load_config(path, overrides)
         self.stage = self.cfg["stages"][-1]
         self.model, self.optimizer, self.scheduler = build_training(self.cfg, torch.device("cpu"))
-        if "before" in parts:
-            layers_as_before(self.model)
         self.criterion = enter_stage(self.model, self.cfg, self.stage)
         m = self.cfg["model"]
         self.batch = int(self.cfg["data"]["batch_size"])

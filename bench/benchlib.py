@@ -8,7 +8,7 @@ from typing import Callable
 import numpy as np
 from scipy.stats import rankdata
 
-__all__ = ["roc_auc", "best_time", "median_time", "layers_as_before"]
+__all__ = ["roc_auc", "best_time", "median_time"]
 
 
 def roc_auc(label, score) -> float:
@@ -41,15 +41,3 @@ def best_time(fn: Callable, *args, repeats: int = 1) -> float:
         best = min(best, time.perf_counter() - start)
     return best
 
-
-def layers_as_before(model) -> None:
-    """EfficientNet-Lite0's layers of ``model`` as they ran before 2026-12-21's training levers: the
-    frozen layers not folded, the depthwise weight gradients by oneDNN (the "before" of
-    ``bench_train.py`` and ``profile_train.py``)."""
-    from algt.models.efficientnet_lite import EfficientNetLite0, SameConv2d
-
-    for module in model.modules():
-        if isinstance(module, EfficientNetLite0):
-            module.fold_frozen = False
-        if isinstance(module, SameConv2d):
-            module.depthwise_weight_grad_as_conv = False

@@ -12,7 +12,7 @@ ms/step of the same steps is printed beside it.
 
   .venv/bin/algt synth /tmp/prof-data --samples 32 --seed 3 --split train
   .venv/bin/python bench/profile_train.py --data /tmp/prof-data [--config configs/demo.yaml] [--steps 20]
-      [--threads 2] [--before] [--by-shape] [key=value ...]
+      [--threads 2] [--by-shape] [key=value ...]
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 import torch
-from benchlib import layers_as_before
 from torch.autograd.profiler import record_function
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,8 +124,6 @@ def main() -> None:
     parser.add_argument("--config", default=str(REPO / "configs/demo.yaml"))
     parser.add_argument("--steps", type=int, default=20, help="profiled steps (default 20)")
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--before", action="store_true",
-                        help="EfficientNet-Lite0's layers as before 2026-12-21's levers (benchlib.layers_as_before)")
     parser.add_argument("--by-shape", action="store_true",
                         help="also the convolutions' ops by input shape (the profiler records shapes)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
@@ -148,8 +145,6 @@ def main() -> None:
                                     *args.overrides])
     device = torch.device("cpu")
     model, optimizer, scheduler = build_training(cfg, device)
-    if args.before:
-        layers_as_before(model)
     stage = cfg["stages"][0]
     criterion = enter_stage(model, cfg, stage)
     for label, attr in FORWARD_PARTS:

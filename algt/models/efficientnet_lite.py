@@ -14,9 +14,7 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.nn.utils.fusion import fuse_conv_bn_weights
 
-from algt.models.depthwise import depthwise_conv2d
 from algt.models.weights import WeightsUnavailableError, load_checked, read_state_dict
 
 __all__ = ["EfficientNetLite0", "lite0_weights_file"]
@@ -33,33 +31,15 @@ class SameConv2d(nn.Conv2d):
     :meth:`EfficientNetLite0.fuse_for_inference` where SAME is symmetric: stride 1, odd kernel)."""
 
     padded_inside = False
-    #: depthwise 5 x 5 and larger convs needing a weight gradient go through algt.models.depthwise
-    #: (the same values, a faster weight gradient on a CPU); False: F.conv2d (bench_train.py's "before")
-    depthwise_weight_grad_as_conv = True
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.convolve(x, self.weight, self.bias)
-
-    def convolve(self, x: torch.Tensor, weight: torch.Tensor, bias) -> torch.Tensor:
-        """This conv's geometry (stride, padding, groups) with another ``weight`` and ``bias``."""
         if self.padded_inside:
-            return self._conv_forward(x, weight, bias)
+            return super().forward(x)
         pads = []
         for size, k, s in zip(x.shape[-1:-3:-1], self.kernel_size[::-1], self.stride[::-1]):
             total = max((math.ceil(size / s) - 1) * s + k - size, 0)
             pads += [total // 2, total - total // 2]
-        if (self.depthwise_weight_grad_as_conv and self.groups == self.in_channels > 1 and self.kernel_size[0] >= 5
-                and bias is None and weight.requires_grad and torch.is_grad_enabled()):
-            return depthwise_conv2d(F.pad(x, pads), weight, self.stride, self.dilation)  # its faster weight gradient
-        return F.conv2d(F.pad(x, pads), weight, bias, self.stride, 0, self.dilation, self.groups)
-
-    def folded(self, x: torch.Tensor, bn: nn.BatchNorm2d) -> torch.Tensor:
-        """``bn(self(x))`` for a BatchNorm in eval mode, as one conv with ``bn`` folded into the
-        weights (computed per call, so it follows any change of the weights): the same values up
-        to float rounding, in one op instead of two."""
-        weight, bias = fuse_conv_bn_weights(self.weight, self.bias, bn.running_mean, bn.running_var, bn.eps,
-                                            bn.weight, bn.bias)
-        return self.convolve(x, weight, bias)
+        return F.conv2d(F.pad(x, pads), self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
 
 
 class MBConv(nn.Module):
@@ -85,16 +65,6 @@ class MBConv(nn.Module):
         y = self._bn2(self._project_conv(y))
         return x + y if self.residual else y
 
-    def forward_folded(self, x: torch.Tensor) -> torch.Tensor:
-        """:meth:`forward` of a frozen block (BatchNorms in eval mode, no gradients) with every
-        BatchNorm folded into its conv and the ReLU6 in place: the same values up to float rounding."""
-        y = x
-        if hasattr(self, "_expand_conv"):
-            y = F.relu6(self._expand_conv.folded(y, self._bn0), inplace=True)
-        y = F.relu6(self._depthwise_conv.folded(y, self._bn1), inplace=True)
-        y = self._project_conv.folded(y, self._bn2)
-        return x + y if self.residual else y
-
 
 class EfficientNetLite0(nn.Module):
     """images (B, 3, H, W) in (x - 0.5) / 0.5 scaling -> features (B, 1280, H/os, W/os).
@@ -107,9 +77,6 @@ class EfficientNetLite0(nn.Module):
     """
 
     num_channels = 1280
-    #: the frozen layers run with their BatchNorms folded into their convs (the same values up to
-    #: rounding); False: as plain layers (bench_train.py's "before")
-    fold_frozen = True
     fine_channels = (LITE0_STAGES[1][3], LITE0_STAGES[2][3])  # the outputs of stages 2 and 3: strides 4 and 8
 
     def __init__(self, pretrained: bool = False, weights_path=None, output_stride: int = 32, frozen_stages: int = -1):
@@ -137,9 +104,8 @@ class EfficientNetLite0(nn.Module):
             path = weights_path if weights_path is not None else lite0_weights_file()
             load_checked(self, read_state_dict(path), str(path), ignore_prefixes=("_fc.",))
         self.frozen: list[nn.Module] = []
-        self.frozen_blocks = sum(r[4] for r in LITE0_STAGES[:frozen_stages]) if frozen_stages >= 0 else 0
         if frozen_stages >= 0:
-            self.frozen = [self._conv_stem, self._bn0] + list(self._blocks[:self.frozen_blocks])
+            self.frozen = [self._conv_stem, self._bn0] + list(self._blocks[:sum(r[4] for r in LITE0_STAGES[:frozen_stages])])
             for module in self.frozen:
                 module.requires_grad_(False)
         self.train()
@@ -176,14 +142,10 @@ class EfficientNetLite0(nn.Module):
     def forward(self, x: torch.Tensor, return_fine: bool = False):
         """-> features, or (features, [stage-2 output (B, 24, H/4, W/4), stage-3 output (B, 40, H/8, W/8)])
         with ``return_fine``."""
-        # the frozen stem and blocks (eval mode, no gradients) with their BatchNorms folded into
-        # their convs: ~2.5x faster there, a third of the training forward pass (docs/performance.md)
-        folded = (self.frozen_blocks if self.fold_frozen and self.frozen and isinstance(self._bn0, nn.BatchNorm2d)
-                  and not x.requires_grad else 0)
-        x = F.relu6(self._conv_stem.folded(x, self._bn0) if folded else self._bn0(self._conv_stem(x)))
+        x = F.relu6(self._bn0(self._conv_stem(x)))
         fine = []
         for i, block in enumerate(self._blocks):
-            x = block.forward_folded(x) if i < folded else block(x)
+            x = block(x)
             if i in self.fine_blocks:
                 fine.append(x)
         features = F.relu6(self._bn1(self._conv_head(x)))
