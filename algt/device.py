@@ -7,10 +7,15 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "select_device"]
+__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "amp_available", "select_device"]
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda")
 AMP_CHOICES = ("none", "bf16", "fp16")  # autocast precisions (algt.engine.autocast); fp16 on CUDA only
+
+
+def amp_available(amp: str, device: torch.device) -> bool:
+    """Whether autocast precision ``amp`` (one of AMP_CHOICES) can run on ``device``: fp16 needs CUDA."""
+    return amp in AMP_CHOICES and (amp != "fp16" or device.type == "cuda")
 
 
 def select_device(choice: str = "auto", index: int = 0) -> torch.device:

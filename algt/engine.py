@@ -24,6 +24,7 @@ import torch
 
 from algt import distributed as dist_utils
 from algt.data.dataset import city_of
+from algt.device import amp_available
 
 __all__ = ["NonFiniteLossError", "STEP_PHASES", "autocast", "build_optimizer", "build_scheduler", "stage_at",
            "enter_stage", "train_steps", "predict_batch", "predict_loader", "evaluate", "pool_metrics"]
@@ -39,7 +40,7 @@ def autocast(device: torch.device, amp: str):
     """Autocast context for ``train.amp`` (none | bf16 | fp16); fp16 needs CUDA."""
     if amp == "none":
         return contextlib.nullcontext()
-    if amp == "fp16" and device.type != "cuda":
+    if not amp_available(amp, device):
         raise ValueError("train.amp=fp16 needs a CUDA device; use train.amp=bf16 on CPU")
     return torch.autocast(device_type=device.type, dtype=torch.float16 if amp == "fp16" else torch.bfloat16)
 

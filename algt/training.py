@@ -28,6 +28,7 @@ from algt import models
 from algt.checkpoint import load_checkpoint, load_weights, rng_state, save_checkpoint, set_rng_state
 from algt.config import check_resume, save_config, total_steps
 from algt.data.loaders import build_val_loader, train_batches
+from algt.device import amp_available
 from algt.engine import (NonFiniteLossError, build_optimizer, build_scheduler, enter_stage, evaluate, stage_at,
                          train_steps)
 from algt.fileio import atomic_write, make_directory, remove_stale_temporaries
@@ -192,7 +193,7 @@ def fit(cfg: Mapping, out_dir: str | os.PathLike, resume: str | os.PathLike | No
         check_resume(resumed["config"], cfg, str(resume), allow_config_change)
     torch.set_num_threads(int(tcfg["threads"]) or dist_utils.default_threads())
     device = dist_utils.init_distributed(tcfg["device"])
-    if tcfg["amp"] == "fp16" and device.type != "cuda":  # before anything is written
+    if not amp_available(tcfg["amp"], device):  # before anything is written
         raise ValueError("train.amp=fp16 needs a CUDA device; use train.amp=bf16 on CPU")
     rank, world = dist_utils.rank(), dist_utils.world_size()
     main = rank == 0

@@ -116,7 +116,8 @@ class Lever:
         pass only. The counter's own formula for a convolution's backward counts a depthwise
         convolution's weight gradient as a dense one's (30x the forward on the demo's EfficientNet);
         here each gradient of a convolution costs what its forward pass costs, as it does."""
-        with FlopCounterMode(display=False, custom_mapping={torch.ops.aten.convolution_backward: conv_backward_flops}) as counter:
+        formulas = {torch.ops.aten.convolution_backward: conv_backward_flops}
+        with FlopCounterMode(display=False, custom_mapping=formulas) as counter:
             self.steps(1)
         return counter.get_total_flops()
 

@@ -40,4 +40,3 @@ def best_time(fn: Callable, *args, repeats: int = 1) -> float:
         fn(*args)
         best = min(best, time.perf_counter() - start)
     return best
-

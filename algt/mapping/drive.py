@@ -158,10 +158,10 @@ class ModelDriver:
     def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
         # load torch: kept out of 'algt map --help'
         from algt.data.view import view_extent
-        from algt.device import AMP_CHOICES
+        from algt.device import amp_available
         from algt.models import inference_copy
 
-        if amp not in AMP_CHOICES or (amp == "fp16" and device.type != "cuda"):
+        if not amp_available(amp, device):
             raise ValueError(f"amp {amp!r} is not available on {device.type}: choose none or bf16"
                              + (" (fp16 needs a CUDA device)" if amp == "fp16" else ""))
         self.model = inference_copy(model)  # BatchNorms folded: ~20 % faster, the same outputs up to rounding
