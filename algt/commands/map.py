@@ -96,6 +96,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-poses", type=int, help="pose budget (default %(default)s)")
     parser.add_argument("--seed-spacing", type=int, help="seed grid spacing in px (default %(default)s)")
     parser.add_argument("--seed-headings", type=int, help="headings per seed (default %(default)s)")
+    parser.add_argument("--no-border-seeds", dest="border_seeds", action="store_false", default=None,
+                        help="no candidate poses along the image border (facing in), only the grid; "
+                             "without them the lanes near the border are seen only from the grid's first "
+                             "poses, margin + spacing / 2 px in")
     parser.add_argument("--seeding", metavar="RULE",
                         help="%(seeding_rules)s; consensus: the grid poses only vote; seeds where their predictions "
                              "agree, leaves and paths kept while they agree. grid: every grid pose is a seed. "
@@ -154,6 +158,7 @@ def run(args) -> int:
     if args.oracle and args.gt is None:
         raise ValueError("--oracle needs --gt (the GT graph to drive with)")
     config = map_config(oracle=args.oracle, seed_spacing=args.seed_spacing, seed_headings=args.seed_headings,
+                        border_seeds=args.border_seeds,
                         merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
                         seeding=args.seeding, seed_min_support=args.seed_min_support,
                         leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,

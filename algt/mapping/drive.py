@@ -78,6 +78,7 @@ class MapConfig:
 
     seed_spacing: int = 96
     seed_headings: int = 8
+    border_seeds: bool = True  # also candidates along the image border, facing in (seed_poses)
     merge_radius: float | None = None  # node fusion (px); None: the driver's default_merge_radius
     max_poses: int = 20000
     batch_size: int = 16
@@ -279,13 +280,26 @@ def _roi_affine(pose: Pose) -> np.ndarray:
     return m
 
 
-def seed_poses(width: int, height: int, spacing: int, headings: int, margin: int) -> list[Pose]:
-    """The seeding rule: a grid every ``spacing`` px (centred), ``headings`` directions each."""
+def seed_poses(width: int, height: int, spacing: int, headings: int, margin: int,
+               border: bool = False) -> list[Pose]:
+    """The seeding rule: a grid every ``spacing`` px (centred), ``headings`` directions each; with
+    ``border``, also poses every ``spacing`` px along each side of the image, ``margin`` px in,
+    facing inwards and 45 degrees to either side of that.
+
+    A successor prediction covers only what lies ahead of its pose, so a lane that enters the image
+    is seen by the grid only from its first grid pose on (``margin + spacing / 2`` px in), and one
+    along the border hardly at all: the border poses see both from the edge."""
     if spacing < 1 or headings < 1:
         raise ValueError("seed spacing and headings must be >= 1")
     xs = np.arange(margin + spacing / 2, width - margin, spacing)
     ys = np.arange(margin + spacing / 2, height - margin, spacing)
-    return [(float(x), float(y), 2 * math.pi * k / headings) for y in ys for x in xs for k in range(headings)]
+    poses = [(float(x), float(y), 2 * math.pi * k / headings) for y in ys for x in xs for k in range(headings)]
+    if border and len(xs) and len(ys):
+        left, right, top, bottom = float(margin), float(width - margin - 1), float(margin), float(height - margin - 1)
+        for t in (0.0, -math.pi / 4, math.pi / 4):  # lanes entering obliquely or running along the border too
+            poses += [(float(x), top, math.pi / 2 + t) for x in xs] + [(float(x), bottom, -math.pi / 2 + t) for x in xs]
+            poses += [(left, float(y), 0.0 + t) for y in ys] + [(right, float(y), math.pi + t) for y in ys]
+    return poses
 
 
 @dataclass
@@ -307,7 +321,8 @@ class MapRun:
         self.reader = array_reader(self.image)
         self._extent = int(getattr(self.driver, "context_extent", CONTEXT_SIZE))
         self.graph = GlobalGraph(self.config.merge_radius)
-        grid = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings, self.config.margin)
+        grid = seed_poses(w, h, self.config.seed_spacing, self.config.seed_headings, self.config.margin,
+                          self.config.border_seeds)
         self.support: LaneSupport | None = None
         self.candidates: list[Pose] = []  # consensus: poses still to vote, popped from the end
         self.voted = 0

@@ -72,7 +72,41 @@ def test_oracle_maps_a_tile_and_writes_every_output(tile, tmp_path):
     assert json.loads((tmp_path / "map" / "summary.json").read_text())["nodes"] == summary["nodes"]
 
 
-@pytest.mark.parametrize("kill_at", [40, 220])  # while the grid poses vote (200 of them), while driving
+def test_border_seeds_face_inwards_and_map_the_lanes_entering_the_image(tile):
+    """seed_poses(border=True): poses every spacing px along each side, margin px in, facing in
+    (and 45 degrees to either side); the oracle's map then holds the lanes near the border (without
+    them a lane entering the image is seen only from its first grid pose on, margin + spacing / 2
+    px in): 0.54 of the GT lane within 48 px of the border without, 0.93 with."""
+    from algt.mapping.drive import seed_poses
+    from algt.mapping.gt import lane_points
+
+    grid = seed_poses(512, 400, 96, 8, 8)
+    both = seed_poses(512, 400, 96, 8, 8, border=True)
+    assert both[:len(grid)] == grid and len(both) - len(grid) == 3 * (2 * 5 + 2 * 4)
+    for x, y, h in both[len(grid):]:
+        sides = np.array([x, y, 511 - x, 399 - y])  # px to the left, top, right, bottom border
+        ahead = np.array([x, y]) + 50 * np.array([math.cos(h), math.sin(h)])
+        moved = np.array([ahead[0], ahead[1], 511 - ahead[0], 399 - ahead[1]])
+        side = int(np.argmin(sides))
+        assert sides[side] == 8 and (np.isclose(moved[side], 58) or np.isclose(moved[side], 8 + 50 / math.sqrt(2)))
+    root, entry = tile
+    gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
+    image = load_aerial_image(root / entry["image"]).rgb
+    xy, _ = lane_points(gt, 2.0)
+    near_border = xy[(np.minimum(xy, 511 - xy).min(axis=1) < 48) & (xy >= 0).all(axis=1) & (xy < 512).all(axis=1)]
+    assert len(near_border) > 50
+    found = {}
+    for border in (False, True):
+        graph = MapRun(image, OracleDriver(gt), MapConfig(border_seeds=border, seeding="grid", aggregation="field"))
+        graph.run()
+        lanes = graph.lane_graph()
+        mapped, _ = lane_points(lanes, 2.0)
+        dist = np.min(np.hypot(*(near_border[:, None, :] - mapped[None, :, :]).transpose(2, 0, 1)), axis=1)
+        found[border] = float(np.mean(dist < 8.0))
+    assert found[True] > found[False] + 0.2 and found[True] > 0.85, found
+
+
+@pytest.mark.parametrize("kill_at", [40, 300])  # while the candidates vote (200 grid + 60 border poses), while driving
 def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
     root, entry = tile
     gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
@@ -165,7 +199,8 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
                  "--gsd", "0.3", "--max-poses", "8", "--no-progress"]) == 0
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["model_size_px"] == [512, 512] and summary["tile_id"] == "map_0_0_0"
-    assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8  # the default
+    # the default: consensus of a 5 x 5 grid of 8 headings and the border's 4 x 5 poses of 3 headings
+    assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8 + 4 * 5 * 3
     assert summary["lane_masks"] is False  # this model predicts no lane masks
     assert summary["config"]["merge_radius"] == 10.0  # a model's predictions fuse wider than the oracle's
 
