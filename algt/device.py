@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "amp_available", "select_device"]
+__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "amp_available", "native_bf16", "resolve_amp", "select_device"]
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda")
 AMP_CHOICES = ("none", "bf16", "fp16")  # autocast precisions (algt.engine.autocast); fp16 on CUDA only
@@ -16,6 +16,33 @@ AMP_CHOICES = ("none", "bf16", "fp16")  # autocast precisions (algt.engine.autoc
 def amp_available(amp: str, device: torch.device) -> bool:
     """Whether autocast precision ``amp`` (one of AMP_CHOICES) can run on ``device``: fp16 needs CUDA."""
     return amp in AMP_CHOICES and (amp != "fp16" or device.type == "cuda")
+
+
+def native_bf16(device: torch.device, cpu_flags: str | None = None) -> bool:
+    """Whether ``device`` runs bf16 matrix products natively (faster than float32): a CUDA device
+    that supports bf16, or a CPU whose flags (``/proc/cpuinfo``, or ``cpu_flags``) list AVX-512 BF16
+    or AMX-BF16. Elsewhere bf16 autocast is emulated and slower than float32."""
+    if device.type == "cuda":
+        import torch
+
+        return bool(torch.cuda.is_bf16_supported())
+    if device.type != "cpu":
+        return False
+    if cpu_flags is None:
+        try:
+            with open("/proc/cpuinfo") as f:
+                cpu_flags = f.read()
+        except OSError:  # not Linux: no way to tell, float32 is the safe choice
+            return False
+    return any(flag in cpu_flags.split() for flag in ("avx512_bf16", "amx_bf16"))
+
+
+def resolve_amp(choice: str, device: torch.device) -> str:
+    """The autocast precision ``choice`` stands for on ``device``: ``auto`` is bf16 where the device
+    runs it natively (:func:`native_bf16`), else none (float32); any other choice is itself."""
+    if choice == "auto":
+        return "bf16" if native_bf16(device) else "none"
+    return choice
 
 
 def select_device(choice: str = "auto", index: int = 0) -> torch.device:

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from algt.device import AMP_CHOICES, DEVICE_CHOICES, select_device
+from algt.device import AMP_CHOICES, DEVICE_CHOICES, resolve_amp, select_device
 
 HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoPackage/overlay"
 DESCRIPTION = """\
@@ -96,10 +96,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-poses", type=int, help="pose budget (default %(default)s)")
     parser.add_argument("--seed-spacing", type=int, help="seed grid spacing in px (default %(default)s)")
     parser.add_argument("--seed-headings", type=int, help="headings per seed (default %(default)s)")
-    parser.add_argument("--no-border-seeds", dest="border_seeds", action="store_false", default=None,
-                        help="no candidate poses along the image border (facing in), only the grid; "
-                             "without them the lanes near the border are seen only from the grid's first "
-                             "poses, margin + spacing / 2 px in")
+    parser.add_argument("--border-seeds", action=argparse.BooleanOptionalAction, default=None,
+                        help="also candidate poses along the image border, facing in (default: on with --oracle, "
+                             "where they find the lanes entering the image; off with a model, which sees mostly "
+                             "padding there; docs/mapping.md)")
     parser.add_argument("--seeding", metavar="RULE",
                         help="%(seeding_rules)s; consensus: the grid poses only vote; seeds where their predictions "
                              "agree, leaves and paths kept while they agree. grid: every grid pose is a seed. "
@@ -128,9 +128,10 @@ def add_arguments(parser) -> None:
                              "%(oracle_merge_radius)s with --oracle)")
     parser.add_argument("--batch-size", type=int, help="poses predicted at once (default %(default)s)")
     parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES)
-    parser.add_argument("--amp", default="none", choices=AMP_CHOICES,
-                        help="the model's mixed precision (fp16: CUDA only). bf16 on a CPU with AVX-512 BF16: "
-                             "~1.3x faster, the map a little different (docs/mapping.md); default none (float32)")
+    parser.add_argument("--amp", default="auto", choices=("auto",) + AMP_CHOICES,
+                        help="the model's mixed precision (fp16: CUDA only). auto (default): bf16 where the device "
+                             "runs it natively (a CPU with AVX-512 BF16 or AMX, a CUDA GPU with bf16; there "
+                             "~1.5x faster, the map as good, docs/mapping.md), else none (float32)")
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
     parser.add_argument("--d-max", type=float, default=None, help="override postprocess.d_max (pixels)")
     parser.add_argument("--tile-size", type=int, default=None,
@@ -185,12 +186,15 @@ def run(args) -> int:
         if not tiled:
             device = select_device(args.device)
         model, postprocess, _ = load_predictor(args.checkpoint, device, args.p_min, args.d_max)
-        driver = ModelDriver(model, postprocess, device, args.amp)
+        amp = resolve_amp(args.amp, device)
+        driver = ModelDriver(model, postprocess, device, amp)
         identity = {"driver": "model", "checkpoint": str(Path(args.checkpoint).resolve()),
-                    "p_min": args.p_min, "d_max": args.d_max, "amp": args.amp}
+                    "p_min": args.p_min, "d_max": args.d_max, "amp": amp}
         if args.gt:  # an input too: no output may replace it
             identity["gt"] = str(Path(args.gt).resolve())
 
+    amp = identity.get("amp", "none")
+    precision = "" if args.oracle else f" ({'float32' if amp == 'none' else amp + ' autocast'} on {device.type})"
     columns = (TextColumn("map"), BarColumn(), TextColumn("{task.completed} poses, {task.fields[queued]} queued"),
                TimeElapsedColumn())
     if tiled:
@@ -202,7 +206,7 @@ def run(args) -> int:
         t = summary["tiling"]
         console.print(f"{t['tiles']} tiles ({t['tiles_resumed']} resumed) on {t['ranks']} process(es), "
                       f"{summary['nodes']} nodes, {summary['edges']} edges in {summary['drive_seconds']:.1f} s "
-                      f"of mapping -> {args.out}")
+                      f"of mapping{precision} -> {args.out}")
     else:
         with Progress(*columns, console=console, transient=True, disable=args.no_progress) as bar:
             task = bar.add_task("map", total=config.max_poses, queued=0)
@@ -211,7 +215,7 @@ def run(args) -> int:
                                 progress=lambda done, queued: bar.update(task, completed=done, queued=queued))
         console.print(f"{summary['poses_driven']} poses ({'resumed, ' if summary['resumed'] else ''}"
                       f"{'complete' if summary['complete'] else 'budget spent'}), {summary['nodes']} nodes, "
-                      f"{summary['edges']} edges in {summary['drive_seconds']:.1f} s of driving -> {args.out}")
+                      f"{summary['edges']} edges in {summary['drive_seconds']:.1f} s of driving{precision} -> {args.out}")
     if gt_city is not None:
         metrics = score_map(args.out, gt_city)
         for name in FULL_METRIC_NAMES:

@@ -78,7 +78,8 @@ class MapConfig:
 
     seed_spacing: int = 96
     seed_headings: int = 8
-    border_seeds: bool = True  # also candidates along the image border, facing in (seed_poses)
+    border_seeds: bool | None = None  # also candidates along the image border, facing in (seed_poses);
+    #                                   None: the driver's default_border_seeds
     merge_radius: float | None = None  # node fusion (px); None: the driver's default_merge_radius
     max_poses: int = 20000
     batch_size: int = 16
@@ -130,8 +131,8 @@ class Driver(Protocol):
     ``context_extent``: the side (px) of the central square of each 512 px context crop that the
     driver reads (the run warps only that much of the image, :func:`context_crops`; 0: the driver
     reads no pixels). A driver may set what a run whose config leaves them None uses:
-    ``default_merge_radius`` (px, else 6), ``default_aggregation`` (else "merge") and
-    ``default_trace`` (a :class:`TraceConfig`)."""
+    ``default_merge_radius`` (px, else 6), ``default_aggregation`` (else "merge"),
+    ``default_trace`` (a :class:`TraceConfig`) and ``default_border_seeds`` (else False)."""
 
     context_extent: int
 
@@ -155,6 +156,9 @@ class ModelDriver:
     # off-lane, wrong-way and duplicated edges of the fused graph)
     default_aggregation = "field"
     default_trace = TraceConfig(seed_strength=2.0, stop_strength=0.5)
+    # border poses see mostly padding beyond the image: with the model they move precision and recall
+    # by +-0.04 either way on the tuning worlds (docs/mapping.md), so they are off
+    default_border_seeds = False
 
     def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
         # load torch: kept out of 'algt map --help'
@@ -204,6 +208,8 @@ class OracleDriver:
     # exact predictions: the fused graph is the GT's own nodes; a lane one pose saw counts (one vote)
     default_aggregation = "merge"
     default_trace = TraceConfig()
+    # the lanes entering the image are seen from the border (tune21: GEO recall 0.866 -> 0.899)
+    default_border_seeds = True
     context_extent = 0  # reads the GT, not the image
 
     def __init__(self, gt: nx.DiGraph, snap_radius: float = 68.0, max_angle: float = math.pi / 3):
@@ -316,7 +322,8 @@ class MapRun:
         h, w = self.image.shape[:2]
         resolved = {"merge_radius": float(getattr(self.driver, "default_merge_radius", 6.0)),
                     "aggregation": getattr(self.driver, "default_aggregation", "merge"),
-                    "trace": getattr(self.driver, "default_trace", TraceConfig())}
+                    "trace": getattr(self.driver, "default_trace", TraceConfig()),
+                    "border_seeds": bool(getattr(self.driver, "default_border_seeds", False))}
         self.config = replace(self.config, **{k: v for k, v in resolved.items() if getattr(self.config, k) is None})
         self.reader = array_reader(self.image)
         self._extent = int(getattr(self.driver, "context_extent", CONTEXT_SIZE))

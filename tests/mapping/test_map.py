@@ -106,7 +106,8 @@ def test_border_seeds_face_inwards_and_map_the_lanes_entering_the_image(tile):
     assert found[True] > found[False] + 0.2 and found[True] > 0.85, found
 
 
-@pytest.mark.parametrize("kill_at", [40, 300])  # while the candidates vote (200 grid + 60 border poses), while driving
+# while the candidates vote (200 grid + 60 border poses: the oracle's default), while driving
+@pytest.mark.parametrize("kill_at", [40, 300])
 def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
     root, entry = tile
     gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
@@ -199,8 +200,8 @@ def test_cli_with_an_untrained_model_and_gsd(tile, checkpoint, tmp_path, capsys)
                  "--gsd", "0.3", "--max-poses", "8", "--no-progress"]) == 0
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["model_size_px"] == [512, 512] and summary["tile_id"] == "map_0_0_0"
-    # the default: consensus of a 5 x 5 grid of 8 headings and the border's 4 x 5 poses of 3 headings
-    assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8 + 4 * 5 * 3
+    # a model's default: consensus of a 5 x 5 grid of 8 headings, no border poses (ModelDriver.default_border_seeds)
+    assert summary["seeding"] == "consensus" and summary["candidates_voted"] == 5 * 5 * 8
     assert summary["lane_masks"] is False  # this model predicts no lane masks
     assert summary["config"]["merge_radius"] == 10.0  # a model's predictions fuse wider than the oracle's
 

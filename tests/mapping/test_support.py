@@ -115,7 +115,7 @@ def test_consensus_seeding_drops_what_only_one_pose_predicts():
     consensus.run()
     g, c = grid.graph.to_networkx(), consensus.graph.to_networkx()
     assert _on_lane_fraction(g) < 0.4  # every grid pose's hallucination is merged
-    assert consensus.voted == 6 * 6 * 8 + 4 * 6 * 3 and consensus.seeds  # every grid and border pose voted
+    assert consensus.voted == 6 * 6 * 8 and consensus.seeds  # every grid pose voted (no border poses by default)
     assert _on_lane_fraction(c) > 0.9 and c.number_of_nodes() < g.number_of_nodes() / 3
     xs = [p[0] for _, p in c.nodes(data="pos") if abs(p[1] - LANE_Y) <= 4.0]
     assert min(xs) < 100 and max(xs) > 380  # the lane is mapped across most of the image
