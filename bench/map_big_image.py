@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/map_big_image.py [--sizes 4000 8000 16000] [--fill 1 1 0.25]
         [--processes 1 2] [--tile-size 2048] [--seed-spacing 96 --seed-headings 8]
-        [--checkpoint CKPT --model-size 1536] [--workdir runs/bench-map-big]
+        [--checkpoint CKPT --model-size 1536 --amp auto] [--workdir runs/bench-map-big]
 
 For each size it writes a synthetic mosaic GeoTIFF (``mosaic-<size>.tif``, 0.15 m/px, EPSG:32617)
 by windows: cells of 2304 px worlds (``algt synth --task full`` tiles, seed 0; four distinct
@@ -13,7 +13,8 @@ written at a time. Then it maps the mosaic with the oracle driver (``grid`` seed
 one process, gloo) and prints per size and process count: tiles, nodes, wall and CPU seconds
 (all processes), km² per CPU-hour and per wall-hour, the peak RSS of each process, and the
 tiles / CPU seconds of each rank. With ``--checkpoint`` a ``--model-size`` px mosaic is also
-mapped with the model (consensus seeding, the ``algt map`` defaults) on one process.
+mapped with the model (consensus seeding, the ``algt map`` defaults, ``--amp`` as ``algt map``'s:
+auto is bf16 where the CPU runs it natively) on each of ``--processes``.
 
 The child runs with OMP_NUM_THREADS=1 (one core per process); on a shared machine the wall
 times include other load, the CPU times do not.
@@ -101,12 +102,14 @@ def map_one(args) -> None:
     if args.checkpoint:
         import torch
 
+        from algt.device import resolve_amp
         from algt.inference import load_predictor
         from algt.mapping import ModelDriver
 
         torch.set_num_threads(1)
-        model, postprocess, _ = load_predictor(args.checkpoint, torch.device("cpu"), None, None)
-        driver, config = ModelDriver(model, postprocess, torch.device("cpu")), MapConfig()
+        cpu = torch.device("cpu")
+        model, postprocess, _ = load_predictor(args.checkpoint, cpu, None, None)
+        driver, config = ModelDriver(model, postprocess, cpu, resolve_amp(args.amp, cpu)), MapConfig()
     else:
         spacing = args.seed_spacing
         driver = OracleDriver(load_graph_pickle(args.gt), snap_radius=spacing / np.sqrt(2))
@@ -128,7 +131,7 @@ def run_child(image: Path, gt: Path | None, out: Path, processes: int, args, che
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     script = [str(Path(__file__).resolve()), "--map-one", str(image), "--out", str(out),
               "--tile-size", str(args.tile_size), "--seed-spacing", str(args.seed_spacing),
-              "--seed-headings", str(args.seed_headings)]
+              "--seed-headings", str(args.seed_headings), "--amp", args.amp]
     script += ["--gt", str(gt)] if gt else ["--checkpoint", checkpoint]
     if processes == 1:
         cmd = [sys.executable, *script]
@@ -159,6 +162,7 @@ def main() -> None:
     parser.add_argument("--seed-headings", type=int, default=8)
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--model-size", type=int, default=1536)
+    parser.add_argument("--amp", default="auto", choices=("auto", "none", "bf16"), help="the model's precision")
     parser.add_argument("--workdir", default="runs/bench-map-big")
     parser.add_argument("--map-one", default=None, help=argparse.SUPPRESS)  # the child
     parser.add_argument("--gt", default=None, help=argparse.SUPPRESS)
@@ -193,8 +197,10 @@ def main() -> None:
             report("oracle", size, fill, gt_nodes, processes, run_child(image, gt, out, processes, args))
     if args.checkpoint:
         image, _, gt_nodes = make_mosaic(work, args.model_size, 1.0)
-        out = work / f"map-model-{args.model_size}-{int(time.time())}"
-        report("model", args.model_size, 1.0, gt_nodes, 1, run_child(image, None, out, 1, args, args.checkpoint))
+        for processes in args.processes:
+            out = work / f"map-model-{args.model_size}-p{processes}-{int(time.time())}"
+            report(f"model ({args.amp})", args.model_size, 1.0, gt_nodes, processes,
+                   run_child(image, None, out, processes, args, args.checkpoint))
 
 
 if __name__ == "__main__":
