@@ -7,10 +7,11 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "amp_available", "native_bf16", "resolve_amp", "select_device"]
+__all__ = ["DEVICE_CHOICES", "AMP_CHOICES", "AMP_MODES", "amp_available", "native_bf16", "resolve_amp", "select_device"]
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda")
 AMP_CHOICES = ("none", "bf16", "fp16")  # autocast precisions (algt.engine.autocast); fp16 on CUDA only
+AMP_MODES = ("auto",) + AMP_CHOICES  # what a command may ask for: auto is resolved by resolve_amp
 
 
 def amp_available(amp: str, device: torch.device) -> bool:

@@ -152,6 +152,8 @@ def run_child(image: Path, gt: Path | None, out: Path, processes: int, args, che
 
 
 def main() -> None:
+    from algt.device import AMP_MODES  # torch-free
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[4000, 8000, 16000])
     parser.add_argument("--fill", type=float, nargs="+", default=None,
@@ -162,7 +164,7 @@ def main() -> None:
     parser.add_argument("--seed-headings", type=int, default=8)
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--model-size", type=int, default=1536)
-    parser.add_argument("--amp", default="auto", choices=("auto", "none", "bf16"), help="the model's precision")
+    parser.add_argument("--amp", default="auto", choices=AMP_MODES, help="the model's precision (as algt map's)")
     parser.add_argument("--workdir", default="runs/bench-map-big")
     parser.add_argument("--map-one", default=None, help=argparse.SUPPRESS)  # the child
     parser.add_argument("--gt", default=None, help=argparse.SUPPRESS)

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from algt.device import AMP_CHOICES, DEVICE_CHOICES, resolve_amp, select_device
+from algt.device import AMP_MODES, DEVICE_CHOICES, resolve_amp, select_device
 
 HELP = "lane graph of a whole aerial image: drive the successor model, merge, write Full-LGP/GeoPackage/overlay"
 DESCRIPTION = """\
@@ -128,10 +128,10 @@ def add_arguments(parser) -> None:
                              "%(oracle_merge_radius)s with --oracle)")
     parser.add_argument("--batch-size", type=int, help="poses predicted at once (default %(default)s)")
     parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES)
-    parser.add_argument("--amp", default="auto", choices=("auto",) + AMP_CHOICES,
+    parser.add_argument("--amp", default="auto", choices=AMP_MODES,
                         help="the model's mixed precision (fp16: CUDA only). auto (default): bf16 where the device "
                              "runs it natively (a CPU with AVX-512 BF16 or AMX, a CUDA GPU with bf16; there "
-                             "~1.5x faster, the map as good, docs/mapping.md), else none (float32)")
+                             "1.3-1.5x faster, the map as good, docs/mapping.md), else none (float32)")
     parser.add_argument("--p-min", type=float, default=None, help="override postprocess.p_min")
     parser.add_argument("--d-max", type=float, default=None, help="override postprocess.d_max (pixels)")
     parser.add_argument("--tile-size", type=int, default=None,
@@ -179,6 +179,7 @@ def run(args) -> int:
 
         driver = OracleDriver(gt_image)
         identity = {"driver": "oracle", "gt": str(Path(args.gt).resolve())}
+        precision = ""  # no model
     else:
         from algt.inference import load_predictor
         from algt.mapping.drive import ModelDriver
@@ -188,13 +189,12 @@ def run(args) -> int:
         model, postprocess, _ = load_predictor(args.checkpoint, device, args.p_min, args.d_max)
         amp = resolve_amp(args.amp, device)
         driver = ModelDriver(model, postprocess, device, amp)
+        precision = f" ({'float32' if amp == 'none' else amp + ' autocast'} on {device.type})"
         identity = {"driver": "model", "checkpoint": str(Path(args.checkpoint).resolve()),
                     "p_min": args.p_min, "d_max": args.d_max, "amp": amp}
         if args.gt:  # an input too: no output may replace it
             identity["gt"] = str(Path(args.gt).resolve())
 
-    amp = identity.get("amp", "none")
-    precision = "" if args.oracle else f" ({'float32' if amp == 'none' else amp + ' autocast'} on {device.type})"
     columns = (TextColumn("map"), BarColumn(), TextColumn("{task.completed} poses, {task.fields[queued]} queued"),
                TimeElapsedColumn())
     if tiled:
