@@ -20,6 +20,12 @@ examples:
   algt synth data/synth-eval --stats                # realism of the written graphs vs the real ones
   algt synth --stats --samples 600 --seed 3         # realism of freshly generated graphs
   algt synth --task full data/synth-full --tiles 4 --seed 0   # Full-LGP: whole worlds + GT graphs
+  algt synth data/synth-real --samples 2000 --levers canopy,camera --lever-share 0.5
+
+--levers switches on the renderer's realism levers (canopy: mature tree crowns over the lanes;
+camera: the real crops' colour cast, haze, blur and JPEG; docs/real-imagery.md); --lever-share
+cuts that share of each world's samples from its lever rendering and the rest from its plain one
+(same poses and graphs). The levers change pixels only.
 
 --task full writes a Full-LGP benchmark instead: per tile a whole rendered world
 (<tile_id>-rgb.png, --size px square), its complete GT lane graph in city pixels
@@ -41,6 +47,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--split", choices=("train", "eval"), default="train")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    parser.add_argument("--levers", default=None,
+                        help="successor task: comma-separated realism levers of canopy,camera ('' = none; "
+                             "default: the generator's DEFAULT_LEVERS)")
+    parser.add_argument("--lever-share", type=float, default=None,
+                        help="share of each world's samples cut from its lever rendering, 0-1 "
+                             "(default: the generator's DEFAULT_LEVER_SHARE)")
     parser.add_argument("--preview", action="store_true",
                         help="also write OUT_DIR/preview.png: a contact sheet of 16 ROIs with their graphs")
     parser.add_argument("--stats", action="store_true",
@@ -55,12 +67,15 @@ def run(args) -> int:
 
     from algt.data.sample import list_samples, read_sample
     from algt.data.synthetic import generate_samples, write_split
+    from algt.data.synthetic.render import check_lever_share, check_levers
 
     console = Console()
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    levers = None if args.levers is None else check_levers(x for x in args.levers.split(",") if x)
+    lever_share = None if args.lever_share is None else check_lever_share(args.lever_share)
     if args.task == "full":
         from algt.data.synthetic.full import ANNOTATIONS_FILE, write_full_tiles
 
@@ -76,7 +91,8 @@ def run(args) -> int:
         raise ValueError(f"--samples must be >= 1, got {args.samples}")
     out_dir = Path(args.out_dir) if args.out_dir else None
     if out_dir is not None and not (args.stats and out_dir.is_dir() and list_samples(out_dir)):
-        write_split(out_dir, args.samples, args.seed, split=args.split, workers=args.workers)
+        write_split(out_dir, args.samples, args.seed, split=args.split, workers=args.workers, levers=levers,
+                    lever_share=lever_share)
         console.print(f"wrote {args.samples} {args.split} samples (seed {args.seed}) to {out_dir}")
     if args.preview:
         from algt.data.synthetic.preview import contact_sheet
@@ -108,5 +124,6 @@ def run(args) -> int:
         from algt.data.synthetic.render import DEFAULT_LEVERS
         from algt.data.synthetic.stats import element_statistics, format_elements
 
-        print(format_elements(element_statistics(args.seed, worlds=2, split=args.split), DEFAULT_LEVERS))
+        print(format_elements(element_statistics(args.seed, worlds=2, split=args.split, levers=levers),
+                              DEFAULT_LEVERS if levers is None else levers))
     return 0

@@ -9,6 +9,7 @@ so a split can be written by several processes and still be byte-identical.
 from __future__ import annotations
 
 import contextlib
+import copy
 import itertools
 import os
 from pathlib import Path
@@ -18,7 +19,8 @@ import numpy as np
 
 from algt.data.extract import SampleRejected, SplitQuota, array_reader, extract_sample, noisy_pose
 from algt.data.sample import Sample, sample_exists, write_annotations, write_sample
-from algt.data.synthetic.render import DEFAULT_LEVERS, centerline_raster, check_levers, render_world
+from algt.data.synthetic.render import (DEFAULT_LEVER_SHARE, DEFAULT_LEVERS, centerline_raster, check_lever_share,
+                                        check_levers, render_world)
 from algt.data.synthetic.styles import STYLE_PRESETS, STYLES
 from algt.fileio import make_directory
 from algt.data.synthetic.world import build_world
@@ -44,12 +46,24 @@ def sample_id(seed: int, split: str, world_index: int, k: int) -> str:
     return f"{world_style(seed, world_index)}_{seed}_{SPLITS[split]}{world_index:05d}_{k:03d}"
 
 
-def world_samples(seed: int, split: str, world_index: int, levers=None) -> Iterator[tuple[str, Sample]]:
+def uses_levers(k: int, lever_share: float) -> bool:
+    """Whether the ``k``-th sample of a world is cut from its lever rendering: a share
+    ``lever_share`` of the samples, spread evenly (at 0.5 every odd ``k``)."""
+    return int((k + 1) * lever_share) > int(k * lever_share)
+
+
+def world_samples(seed: int, split: str, world_index: int, levers=None,
+                  lever_share: float | None = None) -> Iterator[tuple[str, Sample]]:
     """The ``SAMPLES_PER_WORLD[split]`` samples of one world as (style name, Sample); ``levers``:
     the renderer's realism levers (:data:`algt.data.synthetic.render.LEVERS`; None: the default
-    ones). The levers draw from their own generator: they change pixels only, never the samples' poses."""
+    ones). The levers draw from their own generator: they change pixels only, never the samples' poses.
+    ``lever_share`` (None: the default): the share of the samples cut from the world rendered with
+    the levers (:func:`uses_levers`); the others are cut from the same world rendered without them,
+    so both renderings of one world are seen in training."""
     _check_split(split)
     levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
+    lever_share = check_lever_share(DEFAULT_LEVER_SHARE if lever_share is None else lever_share)
+    both = bool(levers) and 0.0 < lever_share < 1.0
     style_name = world_style(seed, world_index)
     style = STYLE_PRESETS[style_name]
     wanted = SAMPLES_PER_WORLD[split]
@@ -58,15 +72,20 @@ def world_samples(seed: int, split: str, world_index: int, levers=None) -> Itera
         rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], world_index, attempt]))
         world = build_world(rng)
         lever_rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], world_index, attempt, 1]))
-        rgb, drivable = render_world(world, style, rng, levers, lever_rng)
-        readers = dict(rgb_reader=array_reader(rgb), drivable_reader=array_reader(drivable),
-                       centerline_reader=array_reader(centerline_raster(world)))
+        # the plain rendering from a copy of the generator: the levers leave its draws as they are,
+        # so both renderings end with it in the same state and the poses below are the same
+        plain_rgb = render_world(world, style, copy.deepcopy(rng))[0] if both else None
+        rgb, drivable = render_world(world, style, rng, levers if lever_share > 0 else (), lever_rng)
+        readers = dict(drivable_reader=array_reader(drivable), centerline_reader=array_reader(centerline_raster(world)))
+        rgb_readers = (array_reader(rgb if plain_rgb is None else plain_rgb), array_reader(rgb))
         quota = SplitQuota()
         for node in rng.permutation(np.asarray(world.ego_candidates)):
             pose = noisy_pose(world.lane_graph, int(node), rng)
             sid = sample_id(seed, split, world_index, made)
+            rgb_reader = rgb_readers[uses_levers(made, lever_share) if both else 1]
             try:
-                sample = extract_sample(sid, world.lane_graph, int(node), pose, accept=quota.accept, **readers)
+                sample = extract_sample(sid, world.lane_graph, int(node), pose, accept=quota.accept,
+                                        rgb_reader=rgb_reader, **readers)
             except SampleRejected:
                 continue
             yield style_name, sample
@@ -76,10 +95,11 @@ def world_samples(seed: int, split: str, world_index: int, levers=None) -> Itera
     raise RuntimeError(f"world {world_index} (seed {seed}, {split}) gave only {made} of {wanted} samples")
 
 
-def generate_samples(num_samples: int, seed: int, split: str = "train", levers=None) -> Iterator[tuple[str, Sample]]:
+def generate_samples(num_samples: int, seed: int, split: str = "train", levers=None,
+                     lever_share: float | None = None) -> Iterator[tuple[str, Sample]]:
     """The first ``num_samples`` samples of a split as (city = style name, Sample); deterministic."""
     _check_split(split)
-    stream = (item for w in itertools.count() for item in world_samples(seed, split, w, levers))
+    stream = (item for w in itertools.count() for item in world_samples(seed, split, w, levers, lever_share))
     return itertools.islice(stream, num_samples)
 
 
@@ -90,10 +110,10 @@ def _world_jobs(num_samples: int, split: str) -> list[tuple[int, int]]:
 
 def _write_world(job: tuple) -> tuple[int, int]:
     """Write the first ``count`` samples of one world (skipping a world already complete)."""
-    out_dir, seed, split, world_index, count, levers = job
+    out_dir, seed, split, world_index, count, levers, lever_share = job
     if all(sample_exists(out_dir, sample_id(seed, split, world_index, k)) for k in range(count)):
         return world_index, count
-    for _, sample in itertools.islice(world_samples(seed, split, world_index, levers), count):
+    for _, sample in itertools.islice(world_samples(seed, split, world_index, levers, lever_share), count):
         if not sample_exists(out_dir, sample.sample_id):
             write_sample(out_dir, sample)
     return world_index, count
@@ -117,16 +137,17 @@ def _single_threaded_cv2():
 
 
 def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: str = "train",
-                workers: int = 1, progress: bool = True, levers=None) -> Path:
-    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``:
-    see :func:`world_samples`."""
+                workers: int = 1, progress: bool = True, levers=None, lever_share: float | None = None) -> Path:
+    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``
+    and ``lever_share``: see :func:`world_samples`."""
     _check_split(split)
     levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
+    lever_share = check_lever_share(DEFAULT_LEVER_SHARE if lever_share is None else lever_share)
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     out_dir = Path(out_dir)
     make_directory(out_dir)
-    jobs = [(out_dir, seed, split, w, n, levers) for w, n in _world_jobs(num_samples, split)]
+    jobs = [(out_dir, seed, split, w, n, levers, lever_share) for w, n in _world_jobs(num_samples, split)]
     from rich.progress import Progress
 
     with Progress(disable=not progress) as bar:
@@ -144,7 +165,7 @@ def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: 
         from algt.graph.io import load_graph_pickle
 
         graphs: dict[str, dict] = {}
-        for _, _, _, w, n, _ in jobs:
+        for _, _, _, w, n, _, _ in jobs:
             for k in range(n):
                 sid = sample_id(seed, split, w, k)
                 graphs.setdefault(world_style(seed, w), {})[sid] = load_graph_pickle(out_dir / f"{sid}-graph.gpickle")

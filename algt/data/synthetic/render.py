@@ -38,6 +38,7 @@ SHIFT = 4  # sub-pixel bits for cv2 drawing
 GROUND, SIDEWALK, VERGE, ROAD, PARKING, ISLAND = range(6)
 LEVERS = ("canopy", "camera")  # the realism levers (module docstring)
 DEFAULT_LEVERS: tuple[str, ...] = ()  # the levers the generator uses unless told otherwise
+DEFAULT_LEVER_SHARE = 1.0  # the share of a world's samples cut from its lever rendering
 CANOPY_COLOURS = np.array([(30, 46, 34), (74, 78, 44), (62, 84, 40)], np.float32)  # dark, olive, yellow-green
 CAR_COLOURS = np.array([(235, 235, 235), (25, 25, 28), (120, 122, 126), (175, 178, 182), (150, 30, 30),
                         (35, 55, 110), (200, 200, 205), (70, 70, 75)], dtype=np.float32)
@@ -120,6 +121,14 @@ def check_levers(levers) -> tuple[str, ...]:
     if unknown:
         raise ValueError(f"unknown realism lever(s) {unknown}: expected some of {list(LEVERS)}")
     return levers
+
+
+def check_lever_share(share) -> float:
+    """``share`` as a float in [0, 1]; ValueError otherwise."""
+    share = float(share)
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"lever share must be in [0, 1], got {share}")
+    return share
 
 
 def render_world(world: World, style: Style, rng: np.random.Generator, levers=(),

@@ -85,6 +85,16 @@ def test_same_seed_byte_identical_files(eval_dir, tmp_path):
             assert (again / p.name).read_bytes() == p.read_bytes(), p.name
 
 
+def test_synth_levers_with_a_share_render_every_other_sample(eval_dir, tmp_path):
+    assert main(["synth", str(tmp_path), "--samples", "2", "--seed", str(SEED), "--split", "eval",
+                 "--levers", "canopy,camera", "--lever-share", "0.5"]) == 0
+    first, second = list_samples(tmp_path)
+    for name in (f"{first}-rgb-context.png", f"{first}-graph.gpickle", f"{second}-graph.gpickle",
+                 f"{second}-drivable.png"):
+        assert (tmp_path / name).read_bytes() == (eval_dir / name).read_bytes(), name
+    assert (tmp_path / f"{second}-rgb-context.png").read_bytes() != (eval_dir / f"{second}-rgb-context.png").read_bytes()
+
+
 def test_different_seed_differs(samples):
     (_, other), = list(generate_samples(1, SEED + 1, "eval"))
     assert not np.array_equal(other.rgb_context, samples[0].rgb_context)

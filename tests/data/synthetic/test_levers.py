@@ -63,3 +63,27 @@ def test_each_lever_is_in_the_statistics(full):
 def test_unknown_lever_is_refused():
     with pytest.raises(ValueError, match="unknown realism lever"):
         _render(("fog",))
+
+
+def test_lever_share_mixes_both_renderings_of_one_world():
+    """At a share of 0.5 every odd sample of a world is cut from its lever rendering, every even
+    one from its plain rendering, at the same poses and with the same graphs."""
+    import itertools
+
+    from algt.data.synthetic.generator import uses_levers, world_samples
+
+    def first(levers, share, n=4):
+        return [s for _, s in itertools.islice(world_samples(5, "eval", 0, levers, share), n)]
+
+    mixed, plain, levered = first(LEVERS, 0.5), first((), None), first(LEVERS, 1.0)
+    assert [uses_levers(k, 0.5) for k in range(4)] == [False, True, False, True]
+    for k, (m, p, v) in enumerate(zip(mixed, plain, levered)):
+        assert m.sample_id == p.sample_id == v.sample_id
+        assert np.array_equal(m.rgb_context, (v if k % 2 else p).rgb_context)
+        assert not np.array_equal(m.rgb_context, (p if k % 2 else v).rgb_context)
+        assert np.array_equal(m.sdf_ego_context, p.sdf_ego_context)
+        assert list(m.graph.edges) == list(p.graph.edges)
+        assert all(np.array_equal(m.graph.nodes[n]["pos"], p.graph.nodes[n]["pos"]) for n in p.graph)
+    assert sum(uses_levers(k, 0.25) for k in range(256)) == 64
+    with pytest.raises(ValueError, match="lever share"):
+        first(LEVERS, 1.5)
