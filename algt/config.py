@@ -104,6 +104,10 @@ _SPEC: dict = {
         "batch_size": (8, "samples per step, per process"),
         "num_workers": (0, "DataLoader workers for train_dir (the stream runs in-process)"),
         "cache": (False, "keep the train_dir/val_dir items (in the model's view) in memory"),
+        # the synthetic training images of algt demo's train split and of the stream (docs/real-imagery.md)
+        "levers": ([], "realism levers of the synthetic training images: some of canopy, camera"),
+        "lever_share": (1.0, "share of each synthetic world's training samples rendered with the levers "
+                             "(the others without them)"),
         "augment": {
             "enabled": (True, "colour, blur and noise augmentation of the training images"),
             "brightness": (0.2, "multiplicative brightness jitter, +-"),
@@ -223,6 +227,7 @@ _RANGES = {
     "data.augment.saturation": _NON_NEGATIVE, "data.augment.hue": _UNIT, "data.augment.blur_prob": _UNIT,
     "data.augment.blur_sigma": _NON_NEGATIVE, "data.augment.noise_std": _NON_NEGATIVE,
     "data.augment.context_dropout": _UNIT,
+    "data.lever_share": _UNIT,
     "train.lr": _POSITIVE, "train.backbone_lr": _NON_NEGATIVE, "train.weight_decay": _NON_NEGATIVE,
     "train.warmup_steps": _NON_NEGATIVE, "train.min_lr_ratio": _UNIT, "train.grad_clip": _NON_NEGATIVE,
     "train.log_every": _NON_NEGATIVE, "train.val_every": _NON_NEGATIVE, "train.ckpt_every": _NON_NEGATIVE,
@@ -284,6 +289,12 @@ def check_value(key: str, value: Any, default: Any, where: str) -> Any:
     choices = _CHOICES.get(key)
     if key == "train.best_metric":  # the validation metrics (imported here: algt.metrics is slow to import)
         from algt.metrics.core import METRIC_NAMES as choices
+    if key == "data.levers":  # imported here: the renderer loads OpenCV
+        from algt.data.synthetic.render import LEVERS
+
+        unknown = [x for x in value if x not in LEVERS]
+        if unknown:
+            raise ValueError(f"{where}: data.levers must list some of {', '.join(LEVERS)}, got {unknown!r}")
     if choices is not None and value not in choices:
         raise ValueError(f"{where}: {key} must be one of {', '.join(choices)}, got {value!r}")
     if key in _RANGES:

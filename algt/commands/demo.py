@@ -25,6 +25,8 @@ examples:
   algt demo                       # full demo, about 18 minutes on 2 cores
   algt demo --quick               # about 3 minutes, smaller and weaker: a first look
   algt demo --out runs/demo2 train.lr=3e-4     # config overrides as for 'algt train'
+  algt demo --config configs/demo-real.yaml --out runs/demo-real   # the model for real imagery (half its
+                                  # train images rendered with the realism levers; docs/real-imagery.md)
 """
 
 

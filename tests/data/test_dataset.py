@@ -133,6 +133,17 @@ def test_synthetic_stream_batches_depend_only_on_seed_rank_and_step():
         next(iter(loader))
 
 
+def test_synthetic_stream_renders_the_configs_levers():
+    from algt.data.dataset import SyntheticStream
+
+    def images(**levers):
+        stream = SyntheticStream(5, "eval", Representation("polyline", 20), batch_size=2, view=(None, 32), **levers)
+        return next(iter(stream))[0]
+
+    plain, mixed = images(), images(levers=("camera",), lever_share=0.5)
+    assert torch.equal(mixed[0], plain[0]) and not torch.equal(mixed[1], plain[1])  # sample 1 from the lever rendering
+
+
 def test_rotate_hue_turns_the_chroma_and_keeps_luma_and_greys():
     import torchvision.transforms.functional as TF
 

@@ -136,6 +136,34 @@ def _single_threaded_cv2():
         cv2.setNumThreads(threads)
 
 
+RENDERING_FILE = "synth.json"  # how a split directory's samples were rendered
+
+
+def _check_rendering(out_dir: Path, rendering: dict) -> None:
+    """Refuse to add samples to a directory whose samples were rendered otherwise (its
+    :data:`RENDERING_FILE`; a directory without one holds plain samples, as before the levers
+    could be chosen), since complete samples there are kept, not rewritten; then record ``rendering``."""
+    import json
+
+    from algt.fileio import atomic_write
+
+    path = out_dir / RENDERING_FILE
+    if path.exists():
+        try:
+            before = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise ValueError(f"{path}: unreadable ({err}); remove it or write to another directory") from None
+    else:
+        before = {"levers": [], "lever_share": DEFAULT_LEVER_SHARE} if any(out_dir.glob("*-graph.gpickle")) else None
+    def differs(key):
+        return key in before and before[key] != rendering[key] and not (key == "lever_share" and not rendering["levers"])
+    if before is not None and any(differs(k) for k in rendering):
+        raise ValueError(f"{out_dir}: holds samples rendered with {before}, not {rendering} ({RENDERING_FILE}); "
+                         f"complete samples are kept, so write these to another directory")
+    if not path.exists():
+        atomic_write(path, json.dumps(rendering, indent=1))
+
+
 def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: str = "train",
                 workers: int = 1, progress: bool = True, levers=None, lever_share: float | None = None) -> Path:
     """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``
@@ -147,6 +175,7 @@ def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: 
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     out_dir = Path(out_dir)
     make_directory(out_dir)
+    _check_rendering(out_dir, {"seed": seed, "split": split, "levers": list(levers), "lever_share": lever_share})
     jobs = [(out_dir, seed, split, w, n, levers, lever_share) for w, n in _world_jobs(num_samples, split)]
     from rich.progress import Progress
 

@@ -31,7 +31,7 @@ def test_file_set_and_dtypes(eval_dir, samples):
     ids = list_samples(eval_dir)
     assert len(ids) == COUNT
     names = {p.name for p in eval_dir.iterdir()}
-    assert names == {f"{i}-{f}" for i in ids for f in FILE_KINDS.values()} | {"annotations.pickle", "preview.png"}
+    assert names == {f"{i}-{f}" for i in ids for f in FILE_KINDS.values()} | {"annotations.pickle", "preview.png", "synth.json"}
     for s in samples:
         assert s.rgb_context.shape == (512, 512, 3) and s.rgb_context.dtype == np.uint8
         assert s.rgb.shape == (256, 256, 3)
@@ -93,6 +93,21 @@ def test_synth_levers_with_a_share_render_every_other_sample(eval_dir, tmp_path)
                  f"{second}-drivable.png"):
         assert (tmp_path / name).read_bytes() == (eval_dir / name).read_bytes(), name
     assert (tmp_path / f"{second}-rgb-context.png").read_bytes() != (eval_dir / f"{second}-rgb-context.png").read_bytes()
+
+
+def test_samples_rendered_otherwise_are_not_mixed_in(eval_dir, tmp_path):
+    before = {p.name: p.read_bytes() for p in eval_dir.iterdir()}
+    with pytest.raises(ValueError, match="synth-a.*holds samples rendered with .*'seed': 5.* write these to another"):
+        write_split(eval_dir, COUNT, SEED, split="eval", progress=False, levers=("camera",))
+    with pytest.raises(ValueError, match="holds samples rendered with"):
+        write_split(eval_dir, COUNT, SEED + 1, split="eval", progress=False)
+    assert {p.name: p.read_bytes() for p in eval_dir.iterdir()} == before  # nothing written
+    write_split(eval_dir, COUNT, SEED, split="eval", progress=False, lever_share=0.5)  # no levers: the same images
+    legacy = tmp_path / "legacy"  # written before synth.json: plain samples
+    write_split(legacy, 1, SEED, split="eval", progress=False)
+    (legacy / "synth.json").unlink()
+    with pytest.raises(ValueError, match="'levers': \\[\\]"):
+        write_split(legacy, 1, SEED, split="eval", progress=False, levers=("canopy",))
 
 
 def test_different_seed_differs(samples):
