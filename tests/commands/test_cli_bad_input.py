@@ -102,6 +102,8 @@ CASES = {
     "synth-bad-split": ("synth {t}/s --split test", "argument --split: invalid choice: 'test'", ["s"], None),
     "synth-unknown-lever": ("synth {t}/s --samples 2 --levers canopy,fog", "unknown realism lever(s) ['fog']", ["s"],
                             None),
+    "synth-full-levers": ("synth --task full {t}/f --tiles 1 --levers camera", "--levers and --lever-share are for the "
+                          "successor task", ["f"], None),
     "synth-lever-share-2": ("synth {t}/s --samples 2 --lever-share 2", "lever share must be in [0, 1], got 2.0", ["s"],
                             None),
     "synth-disk-full": ("synth {t}/s --samples 1", "No space left on device", ["s/*"], "enospc"),
