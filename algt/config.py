@@ -290,11 +290,12 @@ def check_value(key: str, value: Any, default: Any, where: str) -> Any:
     if key == "train.best_metric":  # the validation metrics (imported here: algt.metrics is slow to import)
         from algt.metrics.core import METRIC_NAMES as choices
     if key == "data.levers":  # imported here: the renderer loads OpenCV
-        from algt.data.synthetic.render import LEVERS
+        from algt.data.synthetic.render import check_levers
 
-        unknown = [x for x in value if x not in LEVERS]
-        if unknown:
-            raise ValueError(f"{where}: data.levers must list some of {', '.join(LEVERS)}, got {unknown!r}")
+        try:
+            check_levers(value)
+        except ValueError as err:
+            raise ValueError(f"{where}: data.levers: {err}") from None
     if choices is not None and value not in choices:
         raise ValueError(f"{where}: {key} must be one of {', '.join(choices)}, got {value!r}")
     if key in _RANGES:

@@ -76,9 +76,9 @@ def run(args) -> int:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     levers = None if args.levers is None else check_levers(x for x in args.levers.split(",") if x)
     lever_share = None if args.lever_share is None else check_lever_share(args.lever_share)
-    if args.task == "full" and (levers or lever_share is not None):
-        raise ValueError("--levers and --lever-share are for the successor task (--task full renders plain worlds)")
     if args.task == "full":
+        if levers or lever_share is not None:
+            raise ValueError("--levers and --lever-share are for the successor task (--task full renders plain worlds)")
         from algt.data.synthetic.full import ANNOTATIONS_FILE, write_full_tiles
 
         if args.out_dir is None:

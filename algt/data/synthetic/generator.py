@@ -52,6 +52,14 @@ def uses_levers(k: int, lever_share: float) -> bool:
     return int((k + 1) * lever_share) > int(k * lever_share)
 
 
+def resolve_levers(levers=None, lever_share: float | None = None) -> tuple[tuple[str, ...], float]:
+    """``(levers, lever_share)`` with the defaults for None, checked; a rendering that draws no
+    lever (none named, or a share of 0) is ``((), 1.0)``, so every plain rendering reads alike."""
+    levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
+    lever_share = check_lever_share(DEFAULT_LEVER_SHARE if lever_share is None else lever_share)
+    return ((), 1.0) if not levers or lever_share == 0 else (levers, lever_share)
+
+
 def world_samples(seed: int, split: str, world_index: int, levers=None,
                   lever_share: float | None = None) -> Iterator[tuple[str, Sample]]:
     """The ``SAMPLES_PER_WORLD[split]`` samples of one world as (style name, Sample); ``levers``:
@@ -61,9 +69,8 @@ def world_samples(seed: int, split: str, world_index: int, levers=None,
     the levers (:func:`uses_levers`); the others are cut from the same world rendered without them,
     so both renderings of one world are seen in training."""
     _check_split(split)
-    levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
-    lever_share = check_lever_share(DEFAULT_LEVER_SHARE if lever_share is None else lever_share)
-    both = bool(levers) and 0.0 < lever_share < 1.0
+    levers, lever_share = resolve_levers(levers, lever_share)
+    both = lever_share < 1.0  # levers on some samples only: the world is rendered both ways
     style_name = world_style(seed, world_index)
     style = STYLE_PRESETS[style_name]
     wanted = SAMPLES_PER_WORLD[split]
@@ -75,14 +82,14 @@ def world_samples(seed: int, split: str, world_index: int, levers=None,
         # the plain rendering from a copy of the generator: the levers leave its draws as they are,
         # so both renderings end with it in the same state and the poses below are the same
         plain_rgb = render_world(world, style, copy.deepcopy(rng))[0] if both else None
-        rgb, drivable = render_world(world, style, rng, levers if lever_share > 0 else (), lever_rng)
+        rgb, drivable = render_world(world, style, rng, levers, lever_rng)
         readers = dict(drivable_reader=array_reader(drivable), centerline_reader=array_reader(centerline_raster(world)))
-        rgb_readers = (array_reader(rgb if plain_rgb is None else plain_rgb), array_reader(rgb))
+        rgb_readers = (array_reader(rgb if plain_rgb is None else plain_rgb), array_reader(rgb))  # (plain, levers)
         quota = SplitQuota()
         for node in rng.permutation(np.asarray(world.ego_candidates)):
             pose = noisy_pose(world.lane_graph, int(node), rng)
             sid = sample_id(seed, split, world_index, made)
-            rgb_reader = rgb_readers[uses_levers(made, lever_share) if both else 1]
+            rgb_reader = rgb_readers[uses_levers(made, lever_share)]
             try:
                 sample = extract_sample(sid, world.lane_graph, int(node), pose, accept=quota.accept,
                                         rgb_reader=rgb_reader, **readers)
@@ -154,10 +161,8 @@ def _check_rendering(out_dir: Path, rendering: dict) -> None:
         except (OSError, ValueError) as err:
             raise ValueError(f"{path}: unreadable ({err}); remove it or write to another directory") from None
     else:
-        before = {"levers": [], "lever_share": DEFAULT_LEVER_SHARE} if any(out_dir.glob("*-graph.gpickle")) else None
-    def differs(key):
-        return key in before and before[key] != rendering[key] and not (key == "lever_share" and not rendering["levers"])
-    if before is not None and any(differs(k) for k in rendering):
+        before = {"levers": [], "lever_share": 1.0} if any(out_dir.glob("*-graph.gpickle")) else None
+    if before is not None and any(before.get(key, value) != value for key, value in rendering.items()):
         raise ValueError(f"{out_dir}: holds samples rendered with {before}, not {rendering} ({RENDERING_FILE}); "
                          f"complete samples are kept, so write these to another directory")
     if not path.exists():
@@ -169,8 +174,7 @@ def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: 
     """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``
     and ``lever_share``: see :func:`world_samples`."""
     _check_split(split)
-    levers = check_levers(DEFAULT_LEVERS if levers is None else levers)
-    lever_share = check_lever_share(DEFAULT_LEVER_SHARE if lever_share is None else lever_share)
+    levers, lever_share = resolve_levers(levers, lever_share)
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     out_dir = Path(out_dir)
