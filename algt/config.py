@@ -108,6 +108,8 @@ _SPEC: dict = {
         "levers": ([], "realism levers of the synthetic training images: some of canopy, camera"),
         "lever_share": (1.0, "share of each synthetic world's training samples rendered with the levers "
                              "(the others without them)"),
+        "negative_share": (0.0, "chance that a synthetic training sample is cut at a pose off every lane, "
+                                "with no path to predict (0 to below 1)"),
         "augment": {
             "enabled": (True, "colour, blur and noise augmentation of the training images"),
             "brightness": (0.2, "multiplicative brightness jitter, +-"),
@@ -296,6 +298,13 @@ def check_value(key: str, value: Any, default: Any, where: str) -> Any:
             check_levers(value)
         except ValueError as err:
             raise ValueError(f"{where}: data.levers: {err}") from None
+    if key == "data.negative_share":
+        from algt.data.synthetic.generator import check_negative_share
+
+        try:
+            check_negative_share(value)
+        except ValueError as err:
+            raise ValueError(f"{where}: data.negative_share: {err}") from None
     if choices is not None and value not in choices:
         raise ValueError(f"{where}: {key} must be one of {', '.join(choices)}, got {value!r}")
     if key in _RANGES:

@@ -181,18 +181,21 @@ def oracle_scores(annotations: Mapping, workers: int = 1):
 # ----------------------------------------------------------------------------- train and evaluate
 
 def generate_demo_data(data_dir: Path, train_samples: int, eval_samples: int, workers: int, console,
-                       levers=(), lever_share: float = 1.0) -> tuple:
+                       levers=(), lever_share: float = 1.0, negative_share: float = 0.0) -> tuple:
     """Synthetic train (seed :data:`DEMO_SEED`, rendered with ``levers`` on ``lever_share`` of the
-    samples: ``data.levers``, ``data.lever_share``) and eval (seed + 1, plain) splits under
-    ``data_dir``; complete samples already there are kept. Returns ``(train_dir, eval_dir)``."""
+    samples: ``data.levers``, ``data.lever_share``; off-lane samples by ``data.negative_share``) and
+    eval (seed + 1, plain) splits under ``data_dir``; complete samples already there are kept.
+    Returns ``(train_dir, eval_dir)``."""
     from algt.data.synthetic import write_split
 
     train_dir, eval_dir = data_dir / "train", data_dir / "eval"
     rendering = f" (levers {', '.join(levers)} on {lever_share:.0%} of the train samples)" if levers else ""
+    if negative_share:
+        rendering += f" (about {negative_share:.0%} of the train samples off every lane)"
     console.print(f"[bold]1/4 data[/]: {train_samples} train + {eval_samples} eval synthetic samples{rendering} "
                   f"-> {data_dir}")
     write_split(train_dir, train_samples, seed=DEMO_SEED, split="train", workers=workers, levers=levers,
-                lever_share=lever_share)
+                lever_share=lever_share, negative_share=negative_share)
     write_split(eval_dir, eval_samples, seed=DEMO_SEED + 1, split="eval", workers=workers)
     return train_dir, eval_dir
 
@@ -215,7 +218,8 @@ def start_demo_run(args, console) -> tuple:
     out_dir = make_directory(args.out)
     train_dir, eval_dir = generate_demo_data(out_dir / "data", args.train_samples or plan["train_samples"],
                                              args.eval_samples or plan["eval_samples"], args.workers, console,
-                                             cfg["data"]["levers"], cfg["data"]["lever_share"])
+                                             cfg["data"]["levers"], cfg["data"]["lever_share"],
+                                             cfg["data"]["negative_share"])
     return config_path, cfg, out_dir, train_dir, eval_dir
 
 

@@ -25,7 +25,9 @@ examples:
 --levers switches on the renderer's realism levers (canopy: mature tree crowns over the lanes;
 camera: the real crops' colour cast, haze, blur and JPEG; docs/real-imagery.md); --lever-share
 cuts that share of each world's samples from its lever rendering and the rest from its plain one
-(same poses and graphs). The levers change pixels only.
+(same poses and graphs). The levers change pixels only. --negative-share (train split) cuts about
+that share of the samples at poses off every lane (30 px or more from any lane), with an empty
+successor graph, so a model learns to predict nothing there (docs/mapping.md).
 
 --task full writes a Full-LGP benchmark instead: per tile a whole rendered world
 (<tile_id>-rgb.png, --size px square), its complete GT lane graph in city pixels
@@ -53,6 +55,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--lever-share", type=float, default=None,
                         help="share of each world's samples cut from its lever rendering, 0-1 "
                              "(default: the generator's DEFAULT_LEVER_SHARE)")
+    parser.add_argument("--negative-share", type=float, default=0.0,
+                        help="train split: chance that a sample is cut at a pose off every lane, with an "
+                             "empty successor graph, 0 to below 1 (default 0)")
     parser.add_argument("--preview", action="store_true",
                         help="also write OUT_DIR/preview.png: a contact sheet of 16 ROIs with their graphs")
     parser.add_argument("--stats", action="store_true",
@@ -67,6 +72,7 @@ def run(args) -> int:
 
     from algt.data.sample import list_samples, read_sample
     from algt.data.synthetic import generate_samples, write_split
+    from algt.data.synthetic.generator import check_negative_share
     from algt.data.synthetic.render import check_lever_share, check_levers
 
     console = Console()
@@ -79,6 +85,8 @@ def run(args) -> int:
     if args.task == "full":
         if levers or lever_share is not None:
             raise ValueError("--levers and --lever-share are for the successor task (--task full renders plain worlds)")
+        if args.negative_share:
+            raise ValueError("--negative-share is for the successor task's train split (--task full writes whole worlds)")
         from algt.data.synthetic.full import ANNOTATIONS_FILE, write_full_tiles
 
         if args.out_dir is None:
@@ -91,10 +99,14 @@ def run(args) -> int:
         raise ValueError("give an output directory (or --stats to only print statistics)")
     if args.samples < 1:
         raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    try:
+        negative_share = check_negative_share(args.negative_share, args.split)
+    except ValueError as err:
+        raise ValueError(f"--negative-share: {err}") from None
     out_dir = Path(args.out_dir) if args.out_dir else None
     if out_dir is not None and not (args.stats and out_dir.is_dir() and list_samples(out_dir)):
         write_split(out_dir, args.samples, args.seed, split=args.split, workers=args.workers, levers=levers,
-                    lever_share=lever_share)
+                    lever_share=lever_share, negative_share=negative_share)
         console.print(f"wrote {args.samples} {args.split} samples (seed {args.seed}) to {out_dir}")
     if args.preview:
         from algt.data.synthetic.preview import contact_sheet

@@ -207,9 +207,10 @@ class SyntheticStream(IterableDataset):
 
     def __init__(self, seed: int, split: str = "train", representation: Representation = Representation(),
                  augment: Mapping | None = None, rank: int = 0, world_size: int = 1, batch_size: int = 8,
-                 start_step: int = 0, view: View | None = None, levers=(), lever_share: float = 1.0):
+                 start_step: int = 0, view: View | None = None, levers=(), lever_share: float = 1.0,
+                 negative_share: float = 0.0):
         self.seed, self.split = seed, split
-        self.levers, self.lever_share = tuple(levers), lever_share
+        self.levers, self.lever_share, self.negative_share = tuple(levers), lever_share, negative_share
         self.representation, self.augment = representation, augment
         self.rank, self.world_size = rank, world_size
         self.batch_size, self.start_step = batch_size, start_step
@@ -225,7 +226,8 @@ class SyntheticStream(IterableDataset):
         j, skip = divmod(start, per_world)
         draw = start - skip
         for w in itertools.count(self.rank + j * self.world_size, self.world_size):
-            for _, sample in world_samples(self.seed, self.split, w, self.levers, self.lever_share):
+            for _, sample in world_samples(self.seed, self.split, w, self.levers, self.lever_share,
+                                           self.negative_share):
                 if draw >= start:
                     yield draw, sample
                 draw += 1

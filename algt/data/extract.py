@@ -13,7 +13,7 @@ pixel ``(256, 383)``; the ROI is the central 256x256 of the context, so the ego 
 from __future__ import annotations
 
 import math
-from typing import Callable, Hashable
+from typing import Callable, Hashable, Iterator
 
 import cv2
 import networkx as nx
@@ -35,6 +35,8 @@ __all__ = [
     "noisy_pose",
     "SampleRejected",
     "extract_sample",
+    "offlane_poses",
+    "extract_offlane_sample",
     "SplitQuota",
 ]
 
@@ -43,6 +45,7 @@ SDF_CLIP_PX = 20.0
 SDF_LINE_PX = 3
 SUCCESSOR_RADIUS_PX = 300.0
 CONTEXT_RADIUS_PX = 500.0
+OFFLANE_MIN_DISTANCE_PX = 30.0  # an off-lane pose: this far from every lane centre line (4.5 m, a lane and a half)
 
 # A reader returns the world window [y0:y1, x0:x1] (zero outside the world), as a numpy array.
 WindowReader = Callable[[int, int, int, int], np.ndarray]
@@ -301,6 +304,40 @@ def _window_segments(graph: nx.DiGraph, pose, m: np.ndarray) -> np.ndarray:
     reach = CONTEXT_SIZE * 0.75 + 50
     near = [n for n, p in graph.nodes(data="pos") if abs(p[0] - x) < reach and abs(p[1] - y) < reach]
     return _edge_segments(graph, near, m)
+
+
+def offlane_poses(centerlines: np.ndarray, rng: np.random.Generator, margin_px: int = 128,
+                  min_distance_px: float = OFFLANE_MIN_DISTANCE_PX) -> Iterator[tuple[float, float, float]]:
+    """Endless ego poses ``(x, y, heading)`` (world px, radians) at least ``min_distance_px`` from
+    every lane of ``centerlines`` ((H, W) uint8, lane centre lines nonzero), ``margin_px`` inside
+    the world, heading uniform: poses from which no lane can be driven. Nothing (an empty
+    iterator) where the world has no such place."""
+    free = np.where(centerlines > 0, 0, 255).astype(np.uint8)
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, 5)
+    inner = np.zeros(dist.shape, bool)
+    inner[margin_px:dist.shape[0] - margin_px, margin_px:dist.shape[1] - margin_px] = True
+    ys, xs = np.nonzero(inner & (dist >= min_distance_px))
+    while len(xs):
+        i = int(rng.integers(len(xs)))
+        dx, dy = rng.random(2) - 0.5  # anywhere in the pixel (its centre at integer coordinates)
+        yield float(xs[i] + dx), float(ys[i] + dy), float(rng.uniform(-math.pi, math.pi))
+
+
+def extract_offlane_sample(sample_id: str, pose: tuple[float, float, float], rgb_reader: WindowReader,
+                           drivable_reader: WindowReader, centerline_reader: WindowReader) -> Sample:
+    """A sample at a ``pose`` off every lane (:func:`offlane_poses`): the image and lane rasters
+    as :func:`extract_sample` cuts them, and an empty successor graph and ego-lane target, so a
+    model learns to predict no path where no lane starts."""
+    m = ego_affine(*pose)
+    lanes = warp_window(centerline_reader, m, interpolation=cv2.INTER_NEAREST)
+    return Sample(
+        sample_id=sample_id,
+        rgb_context=warp_window(rgb_reader, m),
+        sdf_context=sdf_from_mask(lanes),
+        sdf_ego_context=np.zeros((CONTEXT_SIZE, CONTEXT_SIZE), np.uint8),
+        drivable=warp_window(drivable_reader, m, interpolation=cv2.INTER_NEAREST),
+        graph=nx.DiGraph(),
+    )
 
 
 class SplitQuota:

@@ -57,7 +57,8 @@ def train_batches(cfg: Mapping, start_step: int, rank: int = 0, world: int = 1) 
     if data["stream"]:
         stream = SyntheticStream(int(cfg["seed"]), data["stream_split"], rep, augment, rank=rank, world_size=world,
                                  batch_size=int(data["batch_size"]), start_step=start_step, view=view,
-                                 levers=data["levers"], lever_share=float(data["lever_share"]))
+                                 levers=data["levers"], lever_share=float(data["lever_share"]),
+                                 negative_share=float(data["negative_share"]))
         return iter(stream)
     if not data["train_dir"]:
         raise ValueError("config: set data.train_dir (a sample directory) or data.stream=true")

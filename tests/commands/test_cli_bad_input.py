@@ -106,6 +106,12 @@ CASES = {
                           "successor task", ["f"], None),
     "synth-lever-share-2": ("synth {t}/s --samples 2 --lever-share 2", "lever share must be in [0, 1], got 2.0", ["s"],
                             None),
+    "synth-negative-share-1": ("synth {t}/s --samples 2 --negative-share 1", "--negative-share: negative share must "
+                               "be in [0, 1), got 1.0", ["s"], None),
+    "synth-negatives-in-eval": ("synth {t}/s --samples 2 --split eval --negative-share 0.2", "off-lane (negative) "
+                                "samples are for the train split, not 'eval'", ["s"], None),
+    "synth-full-negatives": ("synth --task full {t}/f --tiles 1 --negative-share 0.2", "--negative-share is for the "
+                             "successor task's train split", ["f"], None),
     "synth-disk-full": ("synth {t}/s --samples 1", "No space left on device", ["s/*"], "enospc"),
     "synth-disk-full-in-a-worker": ("synth {t}/s --samples 1 --workers 2", "No space left on device", ["s/*"],
                                     "enospc"),
@@ -126,6 +132,8 @@ CASES = {
     "train-bad-type": ("train --out {t}/run train.lr=abc", "override 'train.lr=abc': train.lr must be a number",
                        ["run"], None),
     "train-bad-range": ("train --out {t}/run data.batch_size=0", "data.batch_size must be >= 1, got 0", ["run"], None),
+    "train-negative-share": ("train --out {t}/run data.negative_share=1.5", "data.negative_share: negative share "
+                             "must be in [0, 1), got 1.5", ["run"], None),
     "train-section-scalar": ("train --out {t}/run train=5", "train must be a mapping, got 5", ["run"], None),
     "train-missing-config": ("train --config {t}/none.yaml --out {t}/run", "{t}/none.yaml: config file not found",
                              ["run"], None),

@@ -41,11 +41,12 @@ def test_quick_demo_pipeline_writes_the_whole_report(tmp_path, capsys):
     assert steps == sorted(set(steps))  # a fresh training log, not the first run's appended to
 
 
-def test_demo_renders_its_train_split_with_the_configs_levers(tmp_path):
+def test_demo_renders_its_train_split_with_the_configs_levers_and_negatives(tmp_path):
     out = tmp_path / "demo"
     args = ["demo", "--quick", "--out", str(out), "--workers", "1", "--train-samples", "2", "--eval-samples", "2",
-            "data.levers=[camera]", "data.lever_share=0.5"]
+            "data.levers=[camera]", "data.lever_share=0.5", "data.negative_share=0.25"]
     assert main(args + TINY + ["stages.0.steps=1"]) == 0
     rendering = {split: json.loads((out / "data" / split / "synth.json").read_text()) for split in ("train", "eval")}
     assert rendering["train"]["levers"] == ["camera"] and rendering["train"]["lever_share"] == 0.5
-    assert rendering["eval"]["levers"] == []  # the eval split stays plain
+    assert rendering["train"]["negative_share"] == 0.25
+    assert rendering["eval"]["levers"] == [] and rendering["eval"]["negative_share"] == 0  # the eval split stays plain

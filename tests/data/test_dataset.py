@@ -144,6 +144,16 @@ def test_synthetic_stream_renders_the_configs_levers():
     assert torch.equal(mixed[0], plain[0]) and not torch.equal(mixed[1], plain[1])  # sample 1 from the lever rendering
 
 
+def test_synthetic_stream_cuts_the_configs_share_of_offlane_samples():
+    from algt.data.dataset import SyntheticStream
+
+    stream = SyntheticStream(5, "train", Representation("polyline", 20), batch_size=8, view=(None, 32),
+                             negative_share=0.5)
+    targets = next(iter(stream))[1]
+    empty = [len(t["points"]) == 0 for t in targets]
+    assert any(empty) and not all(empty)
+
+
 def test_rotate_hue_turns_the_chroma_and_keeps_luma_and_greys():
     import torchvision.transforms.functional as TF
 

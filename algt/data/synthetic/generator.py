@@ -17,7 +17,8 @@ from typing import Iterator
 
 import numpy as np
 
-from algt.data.extract import SampleRejected, SplitQuota, array_reader, extract_sample, noisy_pose
+from algt.data.extract import (SampleRejected, SplitQuota, array_reader, extract_offlane_sample, extract_sample,
+                               noisy_pose, offlane_poses)
 from algt.data.sample import Sample, sample_exists, write_annotations, write_sample
 from algt.data.synthetic.render import (DEFAULT_LEVER_SHARE, DEFAULT_LEVERS, centerline_raster, check_lever_share,
                                         check_levers, render_world)
@@ -60,16 +61,33 @@ def resolve_levers(levers=None, lever_share: float | None = None) -> tuple[tuple
     return ((), 1.0) if not levers or lever_share == 0 else (levers, lever_share)
 
 
+def check_negative_share(share, split: str = "train") -> float:
+    """``share`` as a float in [0, 1) (the share of off-lane samples); ValueError otherwise, and
+    for a share above 0 on a split other than train (the benchmark's samples all start on a lane)."""
+    try:
+        share = float(share)
+    except (TypeError, ValueError):
+        raise ValueError(f"negative share must be a number in [0, 1), got {share!r}") from None
+    if not 0.0 <= share < 1.0:
+        raise ValueError(f"negative share must be in [0, 1), got {share}")
+    if share > 0 and split != "train":
+        raise ValueError(f"off-lane (negative) samples are for the train split, not {split!r}")
+    return share
+
+
 def world_samples(seed: int, split: str, world_index: int, levers=None,
-                  lever_share: float | None = None) -> Iterator[tuple[str, Sample]]:
+                  lever_share: float | None = None, negative_share: float = 0.0) -> Iterator[tuple[str, Sample]]:
     """The ``SAMPLES_PER_WORLD[split]`` samples of one world as (style name, Sample); ``levers``:
     the renderer's realism levers (:data:`algt.data.synthetic.render.LEVERS`; None: the default
     ones). The levers draw from their own generator: they change pixels only, never the samples' poses.
     ``lever_share`` (None: the default): the share of the samples cut from the world rendered with
     the levers (:func:`uses_levers`); the others are cut from the same world rendered without them,
-    so both renderings of one world are seen in training."""
+    so both renderings of one world are seen in training. ``negative_share``: the chance that a
+    sample is cut at a pose off every lane (:func:`algt.data.extract.offlane_poses`), with no
+    successor graph; drawn from a generator of its own, so the other samples' poses are unchanged."""
     _check_split(split)
     levers, lever_share = resolve_levers(levers, lever_share)
+    negative_share = check_negative_share(negative_share, split)
     both = lever_share < 1.0  # levers on some samples only: the world is rendered both ways
     style_name = world_style(seed, world_index)
     style = STYLE_PRESETS[style_name]
@@ -83,10 +101,26 @@ def world_samples(seed: int, split: str, world_index: int, levers=None,
         # so both renderings end with it in the same state and the poses below are the same
         plain_rgb = render_world(world, style, copy.deepcopy(rng))[0] if both else None
         rgb, drivable = render_world(world, style, rng, levers, lever_rng)
-        readers = dict(drivable_reader=array_reader(drivable), centerline_reader=array_reader(centerline_raster(world)))
+        centerlines = centerline_raster(world)
+        readers = dict(drivable_reader=array_reader(drivable), centerline_reader=array_reader(centerlines))
         rgb_readers = (array_reader(rgb if plain_rgb is None else plain_rgb), array_reader(rgb))  # (plain, levers)
+        negative_rng = np.random.default_rng(np.random.SeedSequence([seed, SPLITS[split], world_index, attempt, 2]))
+        negative_poses = offlane_poses(centerlines, negative_rng) if negative_share else iter(())
         quota = SplitQuota()
+
+        def negative_next() -> bool:  # one draw per sample index
+            return bool(negative_share) and negative_rng.random() < negative_share
+
+        negative = negative_next()
         for node in rng.permutation(np.asarray(world.ego_candidates)):
+            while negative and (pose := next(negative_poses, None)) is not None:
+                sid = sample_id(seed, split, world_index, made)
+                yield style_name, extract_offlane_sample(sid, pose, rgb_readers[uses_levers(made, lever_share)],
+                                                         **readers)
+                made += 1
+                if made == wanted:
+                    return
+                negative = negative_next()
             pose = noisy_pose(world.lane_graph, int(node), rng)
             sid = sample_id(seed, split, world_index, made)
             rgb_reader = rgb_readers[uses_levers(made, lever_share)]
@@ -99,14 +133,16 @@ def world_samples(seed: int, split: str, world_index: int, levers=None,
             made += 1
             if made == wanted:
                 return
+            negative = negative_next()
     raise RuntimeError(f"world {world_index} (seed {seed}, {split}) gave only {made} of {wanted} samples")
 
 
 def generate_samples(num_samples: int, seed: int, split: str = "train", levers=None,
-                     lever_share: float | None = None) -> Iterator[tuple[str, Sample]]:
+                     lever_share: float | None = None, negative_share: float = 0.0) -> Iterator[tuple[str, Sample]]:
     """The first ``num_samples`` samples of a split as (city = style name, Sample); deterministic."""
     _check_split(split)
-    stream = (item for w in itertools.count() for item in world_samples(seed, split, w, levers, lever_share))
+    stream = (item for w in itertools.count()
+              for item in world_samples(seed, split, w, levers, lever_share, negative_share))
     return itertools.islice(stream, num_samples)
 
 
@@ -117,10 +153,11 @@ def _world_jobs(num_samples: int, split: str) -> list[tuple[int, int]]:
 
 def _write_world(job: tuple) -> tuple[int, int]:
     """Write the first ``count`` samples of one world (skipping a world already complete)."""
-    out_dir, seed, split, world_index, count, levers, lever_share = job
+    out_dir, seed, split, world_index, count, levers, lever_share, negative_share = job
     if all(sample_exists(out_dir, sample_id(seed, split, world_index, k)) for k in range(count)):
         return world_index, count
-    for _, sample in itertools.islice(world_samples(seed, split, world_index, levers, lever_share), count):
+    samples = world_samples(seed, split, world_index, levers, lever_share, negative_share)
+    for _, sample in itertools.islice(samples, count):
         if not sample_exists(out_dir, sample.sample_id):
             write_sample(out_dir, sample)
     return world_index, count
@@ -144,6 +181,8 @@ def _single_threaded_cv2():
 
 
 RENDERING_FILE = "synth.json"  # how a split directory's samples were rendered
+# what a directory written before a key of the file existed holds: no levers, no off-lane samples
+_RENDERING_BEFORE_THE_FILE = {"levers": [], "lever_share": 1.0, "negative_share": 0.0}
 
 
 def _check_rendering(out_dir: Path, rendering: dict) -> None:
@@ -161,7 +200,9 @@ def _check_rendering(out_dir: Path, rendering: dict) -> None:
         except (OSError, ValueError) as err:
             raise ValueError(f"{path}: unreadable ({err}); remove it or write to another directory") from None
     else:
-        before = {"levers": [], "lever_share": 1.0} if any(out_dir.glob("*-graph.gpickle")) else None
+        before = {} if any(out_dir.glob("*-graph.gpickle")) else None
+    if before is not None:
+        before = {**_RENDERING_BEFORE_THE_FILE, **before}
     if before is not None and any(before.get(key, value) != value for key, value in rendering.items()):
         raise ValueError(f"{out_dir}: holds samples rendered with {before}, not {rendering} ({RENDERING_FILE}); "
                          f"complete samples are kept, so write these to another directory")
@@ -170,17 +211,21 @@ def _check_rendering(out_dir: Path, rendering: dict) -> None:
 
 
 def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: str = "train",
-                workers: int = 1, progress: bool = True, levers=None, lever_share: float | None = None) -> Path:
-    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``
-    and ``lever_share``: see :func:`world_samples`."""
+                workers: int = 1, progress: bool = True, levers=None, lever_share: float | None = None,
+                negative_share: float = 0.0) -> Path:
+    """Write ``num_samples`` samples (and, for ``split="eval"``, ``annotations.pickle``); ``levers``,
+    ``lever_share`` and ``negative_share``: see :func:`world_samples`."""
     _check_split(split)
     levers, lever_share = resolve_levers(levers, lever_share)
+    negative_share = check_negative_share(negative_share, split)
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     out_dir = Path(out_dir)
     make_directory(out_dir)
-    _check_rendering(out_dir, {"seed": seed, "split": split, "levers": list(levers), "lever_share": lever_share})
-    jobs = [(out_dir, seed, split, w, n, levers, lever_share) for w, n in _world_jobs(num_samples, split)]
+    _check_rendering(out_dir, {"seed": seed, "split": split, "levers": list(levers), "lever_share": lever_share,
+                               "negative_share": negative_share})
+    jobs = [(out_dir, seed, split, w, n, levers, lever_share, negative_share)
+            for w, n in _world_jobs(num_samples, split)]
     from rich.progress import Progress
 
     with Progress(disable=not progress) as bar:
@@ -198,7 +243,7 @@ def write_split(out_dir: str | os.PathLike, num_samples: int, seed: int, split: 
         from algt.graph.io import load_graph_pickle
 
         graphs: dict[str, dict] = {}
-        for _, _, _, w, n, _, _ in jobs:
+        for _, _, _, w, n, *_ in jobs:
             for k in range(n):
                 sid = sample_id(seed, split, w, k)
                 graphs.setdefault(world_style(seed, w), {})[sid] = load_graph_pickle(out_dir / f"{sid}-graph.gpickle")

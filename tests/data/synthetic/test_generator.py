@@ -110,6 +110,41 @@ def test_samples_rendered_otherwise_are_not_mixed_in(eval_dir, tmp_path):
         write_split(legacy, 1, SEED, split="eval", progress=False, levers=("canopy",))
 
 
+def test_negative_share_adds_samples_off_every_lane_and_keeps_the_others():
+    from algt.data.extract import EGO_CONTEXT_XY
+
+    plain = [s for _, s in generate_samples(12, SEED)]
+    mixed = [s for _, s in generate_samples(16, SEED, negative_share=0.3)]
+    negatives = [s for s in mixed if s.graph.number_of_nodes() == 0]
+    assert 2 <= len(negatives) <= 10
+    x, y = (int(v) for v in EGO_CONTEXT_XY)
+    for s in negatives:
+        assert s.sdf_context[y, x] == 0  # the ego 20 px or more from every lane (the SDF's clip)
+        assert s.sdf_context.max() > 0 or s.drivable.max() == 0  # the lane raster is still drawn
+        assert not s.sdf_ego_context.any()  # no ego lane to regress
+    positives = [s for s in mixed if s.graph.number_of_nodes() > 0]
+    for a, b in zip(positives, plain):  # the same poses, graphs and images as without negatives
+        assert np.array_equal(a.rgb_context, b.rgb_context) and sorted(a.graph.edges) == sorted(b.graph.edges)
+    assert [s.sample_id for s in mixed] == [f"{mixed[0].sample_id[:-3]}{k:03d}" for k in range(16)]  # ids in order
+    with pytest.raises(ValueError, match="for the train split, not 'eval'"):
+        next(generate_samples(1, SEED, "eval", negative_share=0.3))
+
+
+def test_a_split_with_negatives_records_them_and_refuses_another_share(tmp_path):
+    import json
+
+    write_split(tmp_path, 2, SEED, progress=False, negative_share=0.5)
+    assert json.loads((tmp_path / "synth.json").read_text())["negative_share"] == 0.5
+    with pytest.raises(ValueError, match="'negative_share': 0.5"):
+        write_split(tmp_path, 2, SEED, progress=False)
+    write_split(tmp_path, 2, SEED, progress=False, negative_share=0.5)  # the same share: resumed, fine
+    legacy = tmp_path / "legacy"  # written before synth.json had the key: no negatives
+    write_split(legacy, 1, SEED, progress=False)
+    (legacy / "synth.json").write_text(json.dumps({"seed": SEED, "split": "train", "levers": [], "lever_share": 1.0}))
+    with pytest.raises(ValueError, match="'negative_share': 0.0"):
+        write_split(legacy, 1, SEED, progress=False, negative_share=0.2)
+
+
 def test_different_seed_differs(samples):
     (_, other), = list(generate_samples(1, SEED + 1, "eval"))
     assert not np.array_equal(other.rgb_context, samples[0].rgb_context)
