@@ -11,10 +11,12 @@ prediction, the fused graph) and the tile's GT, and prints one row per stage:
 - **merge** and **field**: the run's lane graph by each aggregation (the fused graph; lanes traced
   along the evidence, :mod:`algt.mapping.trace`), with the Full-LGP metrics (APLS searched over
   all edges) and :func:`algt.mapping.quality.map_quality` (off-lane, wrong-way, duplicated,
-  cross-links, jitter, junctions).
+  cross-links, jitter, junctions);
+- **field START/STOP** (with ``--trace START/STOP``, repeatable): the field re-traced with other
+  start / stop thresholds (votes), the same evidence: where the tracer sits on the precision / recall frontier.
 
     .venv/bin/python bench/map_attribution.py runs/map DATA/annotations_full_lgp.pickle austin_0_39178_3232 \\
-        [--checkpoint CKPT] [--poses 64]
+        [--checkpoint CKPT] [--poses 64] [--trace 2.5/0.5 ...]
 """
 
 from __future__ import annotations
@@ -88,6 +90,9 @@ def main() -> None:
     parser.add_argument("--image", default=None, help="the mapped image (default: from the run's state)")
     parser.add_argument("--checkpoint", default=None, help="re-predict driven poses with this model")
     parser.add_argument("--poses", type=int, default=64, help="driven poses re-predicted (default 64)")
+    parser.add_argument("--trace", action="append", default=[], metavar="START/STOP",
+                        help="also re-trace the field with these tracer thresholds (votes; repeatable), "
+                             "e.g. --trace 2.5/0.5")
     args = parser.parse_args()
     state = safe_load_pickle(Path(args.run) / "map-state.pkl")
     gt_city = load_tile_gt(args.gt, args.tile)
@@ -112,8 +117,17 @@ def main() -> None:
     # the saved run resumed (nothing left to drive): its fused graph, evidence and support
     run = MapRun(image, OracleDriver(gt), config, Path(args.run) / "map-state.pkl", state["identity"])
     _, _, ox, oy = parse_tile_id(args.tile)
-    for rule in ("merge", "field"):
-        run.config = dataclasses.replace(config, aggregation=rule)
+    variants = [("merge", dataclasses.replace(config, aggregation="merge")),
+                ("field", dataclasses.replace(config, aggregation="field"))]
+    for spec in args.trace:
+        try:
+            start, stop = (float(v) for v in spec.split("/"))
+            trace = dataclasses.replace(run.config.trace, seed_strength=start, stop_strength=stop)
+        except ValueError as exc:
+            parser.error(f"--trace {spec!r}: give START/STOP votes, e.g. 2.5/0.5 ({exc})")
+        variants.append((f"field {spec}", dataclasses.replace(config, aggregation="field", trace=trace)))
+    for rule, variant in variants:
+        run.config = variant
         graph = run.lane_graph()
         city = graph.copy()
         for n in city.nodes:
