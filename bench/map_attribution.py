@@ -117,15 +117,15 @@ def main() -> None:
     # the saved run resumed (nothing left to drive): its fused graph, evidence and support
     run = MapRun(image, OracleDriver(gt), config, Path(args.run) / "map-state.pkl", state["identity"])
     _, _, ox, oy = parse_tile_id(args.tile)
-    variants = [("merge", dataclasses.replace(config, aggregation="merge")),
-                ("field", dataclasses.replace(config, aggregation="field"))]
+    resolved = run.config  # the run's settings with the driver's defaults filled in (its tracer included)
+    variants = [(rule, dataclasses.replace(resolved, aggregation=rule)) for rule in ("merge", "field")]
     for spec in args.trace:
         try:
             start, stop = (float(v) for v in spec.split("/"))
-            trace = dataclasses.replace(run.config.trace, seed_strength=start, stop_strength=stop)
+            trace = dataclasses.replace(resolved.trace, seed_strength=start, stop_strength=stop)
         except ValueError as exc:
             parser.error(f"--trace {spec!r}: give START/STOP votes, e.g. 2.5/0.5 ({exc})")
-        variants.append((f"field {spec}", dataclasses.replace(config, aggregation="field", trace=trace)))
+        variants.append((f"field {spec}", dataclasses.replace(resolved, aggregation="field", trace=trace)))
     for rule, variant in variants:
         run.config = variant
         graph = run.lane_graph()
