@@ -180,8 +180,8 @@ def test_print_config_gives_every_key_its_value_meaning_and_default(capsys):
     assert "    steps: 3800  # optimisation steps of the stage (default: 1000)" in lines
 
 
-def test_the_map_config_is_the_demo_trained_four_times_as_long():
+def test_the_map_config_is_the_demo_trained_eight_times_as_long():
     demo, for_maps = load_config(CONFIGS / "demo.yaml"), load_config(CONFIGS / "demo-map.yaml")
-    assert for_maps["stages"][0]["steps"] == 4 * demo["stages"][0]["steps"]
+    assert for_maps["stages"][0]["steps"] == 8 * demo["stages"][0]["steps"]
     for_maps["stages"][0]["steps"] = demo["stages"][0]["steps"]
     assert for_maps == demo  # docs/mapping.md compares the two models on that premise

@@ -27,8 +27,8 @@ examples:
   algt demo --out runs/demo2 train.lr=3e-4     # config overrides as for 'algt train'
   algt demo --config configs/demo-real.yaml --out runs/demo-real   # the model for real imagery (half its
                                   # train images rendered with the realism levers; docs/real-imagery.md)
-  algt demo --config configs/demo-map.yaml --out runs/demo-map     # the model for 'algt map' (four times
-                                  # the steps, about an hour; docs/mapping.md)
+  algt demo --config configs/demo-map.yaml --out runs/demo-map     # the model for 'algt map' (eight times
+                                  # the steps, about two hours; docs/mapping.md)
 """
 
 
