@@ -71,7 +71,9 @@ class _MapHelp(argparse.RawDescriptionHelpFormatter):
                   "model_aggregation": ModelDriver.default_aggregation,
                   "oracle_aggregation": OracleDriver.default_aggregation,
                   "oracle_merge_radius": OracleDriver.default_merge_radius, "seeding_rules": " or ".join(SEEDING_RULES),
-                  "aggregation_rules": " or ".join(MAP_AGGREGATION_RULES)}
+                  "aggregation_rules": " or ".join(MAP_AGGREGATION_RULES),
+                  "model_upstream_step": ModelDriver.default_upstream_step,
+                  "oracle_upstream_step": getattr(OracleDriver, "default_upstream_step", 0.0)}
         defaults = {f.name: f.default for f in dataclasses.fields(MapConfig)}
         if action.default is None and action.dest in defaults:
             values["default"] = defaults[action.dest]
@@ -117,6 +119,11 @@ def add_arguments(parser) -> None:
                         help="consensus with a model that predicts lane masks (mask head or ego-lane "
                              "regressor): seeds, driven leaves and kept nodes need this lane probability, "
                              "the candidates' stitched context-lane masks (default %(default)s; 0: off)")
+    parser.add_argument("--upstream-step", type=float,
+                        help="px: a prediction whose start joins no mapped lane is also driven from this far "
+                             "upstream (up to the image margin), so lanes entering the image are mapped from the "
+                             "border (default %(model_upstream_step)s with a model, %(oracle_upstream_step)s with "
+                             "--oracle, whose border poses see those lanes; 0: off)")
     parser.add_argument("--aggregation", metavar="RULE",
                         help="%(aggregation_rules)s (default %(model_aggregation)s with a model, "
                              "%(oracle_aggregation)s with --oracle); merge: the graph of the fused "
@@ -163,7 +170,8 @@ def run(args) -> int:
                         merge_radius=args.merge_radius, max_poses=args.max_poses, batch_size=args.batch_size,
                         seeding=args.seeding, seed_min_support=args.seed_min_support,
                         leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,
-                        lane_min_prob=args.lane_min_prob, aggregation=args.aggregation)
+                        lane_min_prob=args.lane_min_prob, upstream_step=args.upstream_step,
+                        aggregation=args.aggregation)
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")
     tile = args.tile_id or default_tile_id(args.image)

@@ -86,6 +86,10 @@ class MapConfig:
     margin: int = 8  # poses closer than this to the image border are not driven
     revisit_radius: float = 12.0  # a pose this close to a driven one ...
     revisit_angle: float = 0.6  # ... with a heading this close is not driven again
+    upstream_step: float | None = None  # > 0: a prediction whose start joins no mapped lane is also driven
+    #                                     from this many px upstream of it (up to the image margin), so a lane
+    #                                     entering the image is predicted from the border on; 0: off;
+    #                                     None: the driver's default_upstream_step
     covered_radius: float = 0.0  # > 0: a pose on a lane mapped already (a node this close, not behind it,
     #                              with an outgoing edge within revisit_angle) is not driven; 0: off, every
     #                              lane is predicted from several poses, which the field's consensus needs
@@ -121,6 +125,8 @@ class MapConfig:
                 raise ValueError(f"{name} must be in [0, 1] (a fraction), got {getattr(self, name)}")
         if not 0 <= self.seed_nms_radius < math.inf:
             raise ValueError(f"seed_nms_radius must be >= 0 px and finite, got {self.seed_nms_radius}")
+        if self.upstream_step is not None and not 0 <= self.upstream_step < math.inf:
+            raise ValueError(f"upstream_step must be >= 0 px and finite, got {self.upstream_step}")
         if self.merge_radius is not None and not 0 < self.merge_radius < math.inf:
             raise ValueError(f"merge_radius must be > 0 px and finite, got {self.merge_radius}")
 
@@ -132,7 +138,8 @@ class Driver(Protocol):
     driver reads (the run warps only that much of the image, :func:`context_crops`; 0: the driver
     reads no pixels). A driver may set what a run whose config leaves them None uses:
     ``default_merge_radius`` (px, else 6), ``default_aggregation`` (else "merge"),
-    ``default_trace`` (a :class:`TraceConfig`) and ``default_border_seeds`` (else False)."""
+    ``default_trace`` (a :class:`TraceConfig`), ``default_border_seeds`` (else False) and
+    ``default_upstream_step`` (px, else 0)."""
 
     context_extent: int
 
@@ -159,6 +166,11 @@ class ModelDriver:
     # border poses see mostly padding beyond the image: with the model they move precision and recall
     # by +-0.04 either way on the tuning worlds (docs/mapping.md), so they are off
     default_border_seeds = False
+    # a successor prediction starts at its pose: a lane entering the image is seen from the first pose on
+    # it, so each lane start is also driven from 64 px upstream, up to the border (tune21, docs/mapping.md:
+    # GEO recall 0.738 -> 0.762, TOPO recall 0.473 -> 0.498; the GT lane within 96 px of the border is
+    # where the map missed most)
+    default_upstream_step = 64.0
 
     def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
         # load torch: kept out of 'algt map --help'
@@ -320,11 +332,7 @@ class MapRun:
 
     def __post_init__(self):
         h, w = self.image.shape[:2]
-        resolved = {"merge_radius": float(getattr(self.driver, "default_merge_radius", 6.0)),
-                    "aggregation": getattr(self.driver, "default_aggregation", "merge"),
-                    "trace": getattr(self.driver, "default_trace", TraceConfig()),
-                    "border_seeds": bool(getattr(self.driver, "default_border_seeds", False))}
-        self.config = replace(self.config, **{k: v for k, v in resolved.items() if getattr(self.config, k) is None})
+        self.config = self._resolved(self.config)
         self.reader = array_reader(self.image)
         self._extent = int(getattr(self.driver, "context_extent", CONTEXT_SIZE))
         self.graph = GlobalGraph(self.config.merge_radius)
@@ -355,6 +363,15 @@ class MapRun:
                 raise ValueError(f"{self.state_path}: a damaged map state ({type(exc).__name__}: {exc}); "
                                  "delete it to start afresh") from None
 
+    def _resolved(self, config: MapConfig) -> MapConfig:
+        """``config`` with the driver's defaults where it leaves a setting None."""
+        resolved = {"merge_radius": float(getattr(self.driver, "default_merge_radius", 6.0)),
+                    "aggregation": getattr(self.driver, "default_aggregation", "merge"),
+                    "trace": getattr(self.driver, "default_trace", TraceConfig()),
+                    "border_seeds": bool(getattr(self.driver, "default_border_seeds", False)),
+                    "upstream_step": float(getattr(self.driver, "default_upstream_step", 0.0))}
+        return replace(config, **{k: v for k, v in resolved.items() if getattr(config, k) is None})
+
     # ------------------------------------------------------------------ state
     def _state(self) -> dict:
         return {"version": STATE_VERSION, "identity": self.identity, "config": asdict(self.config),
@@ -368,7 +385,9 @@ class MapRun:
         state = safe_load_pickle(self.state_path)
         if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
             raise ValueError(f"{self.state_path}: not an algt map state (delete it to start afresh)")
-        if state["identity"] != self.identity or state["config"] != asdict(self.config):
+        # a setting the state lacks (written before the setting existed) counts as today's default
+        saved = asdict(self._resolved(MapConfig(**state["config"])))
+        if state["identity"] != self.identity or saved != asdict(self.config):
             raise ValueError(f"{self.state_path}: a run with other inputs or settings "
                              f"({state['identity']}); use another --out or delete the state to start afresh")
         self.graph = GlobalGraph.from_state(state["graph"])
@@ -442,6 +461,40 @@ class MapRun:
                 dx, dy = dx + x - ux, dy + y - uy
             pose = (x, y, math.atan2(dy, dx))
             if self._accept(pose):
+                poses.append(pose)
+        return poses
+
+    def _upstream(self, roots: list[int]) -> list[Pose]:
+        """New poses ``upstream_step`` px behind the merged start nodes that no mapped lane leads
+        into, facing along their lane (moved forward to the image margin where the step would leave
+        the image; none when less than a quarter step is left), where the lane masks say lane."""
+        succ, pred = self.graph.succ, self.graph.pred
+        h, w = self.image.shape[:2]
+        m = self.config.margin
+        poses = []
+        for n in dict.fromkeys(roots):
+            if pred.get(n) or not succ.get(n):
+                continue
+            x, y = self.graph.position(n)
+            dx = dy = 0.0
+            for v in sorted(succ[n]):
+                vx, vy = self.graph.position(v)
+                dx, dy = dx + vx - x, dy + vy - y
+            norm = math.hypot(dx, dy)
+            if norm == 0:
+                continue
+            ux, uy = dx / norm, dy / norm
+            step = self.config.upstream_step
+            for axis_pos, axis_dir, low, high in ((x, ux, m, w - m - 1), (y, uy, m, h - m - 1)):
+                if axis_dir > 0:  # going back moves towards `low`
+                    step = min(step, (axis_pos - low) / axis_dir)
+                elif axis_dir < 0:
+                    step = min(step, (axis_pos - high) / axis_dir)
+            if step < 0.25 * self.config.upstream_step:
+                continue
+            pose = (x - step * ux, y - step * uy, math.atan2(uy, ux))
+            if self._inside(pose[0], pose[1]) and self._on_lanes(np.array([pose[:2]]))[0] \
+                    and not self._was_driven(pose):
                 poses.append(pose)
         return poses
 
@@ -536,6 +589,9 @@ class MapRun:
             self.evidence.append(_edge_array(image_graph))
             mapping = self.graph.merge(image_graph)
             new_poses.extend(self._frontier(list(mapping.values())))
+            if self.config.upstream_step > 0:
+                roots = [mapping[n] for n in image_graph.nodes if image_graph.in_degree(n) == 0 and n in mapping]
+                new_poses.extend(self._upstream(roots))
         # depth first: the new poses are driven before the remaining seeds, first one first
         self.queue.extend(reversed(new_poses))
         self.elapsed += time.perf_counter() - t0

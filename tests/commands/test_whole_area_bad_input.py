@@ -433,7 +433,8 @@ ADDRESS_SPACE = 6 * 2 ** 30  # bytes: the interpreter with torch takes about 3.5
 
 @pytest.mark.parametrize("field, value", [("lane_min_prob", 7.0), ("seed_min_support", math.inf),
                                           ("keep_min_support", math.nan), ("leaf_min_support", -0.1),
-                                          ("merge_radius", math.inf), ("seed_nms_radius", math.nan)])
+                                          ("merge_radius", math.inf), ("seed_nms_radius", math.nan),
+                                          ("upstream_step", -1.0), ("upstream_step", math.inf)])
 def test_map_config_refuses_out_of_range_values(field, value):
     """The library's own check, for callers of map_image/map_array that bypass the command line."""
     with pytest.raises(ValueError, match=f"{field} must be"):

@@ -106,6 +106,49 @@ def test_border_seeds_face_inwards_and_map_the_lanes_entering_the_image(tile):
     assert found[True] > found[False] + 0.2 and found[True] > 0.85, found
 
 
+def test_upstream_poses_start_behind_unjoined_lane_starts_and_stop_at_the_margin():
+    """MapRun._upstream: a merged start that no mapped lane leads into gets a pose upstream_step px
+    behind it along its lane, moved up to the image margin near the border, none when less than a
+    quarter step is left or the start is joined already."""
+    image = np.zeros((200, 300, 3), dtype=np.uint8)
+    run = MapRun(image, OracleDriver(path_graph([(0, 0), (1, 0)])),
+                 MapConfig(seeding="grid", upstream_step=64.0, margin=8))
+    far, near, edge = (run.graph.merge(path_graph([(x, y), (x + 13, y), (x + 26, y)]))[0]
+                       for x, y in ((150.0, 40.0), (40.0, 80.0), (20.0, 120.0)))
+    poses = run._upstream([far, near, edge])
+    assert np.allclose(poses, [(86, 40, 0), (8, 80, 0)])  # 64 px back; 40 - 8 = 32 px back; edge: 12 < 16 px
+    joined = run.graph.merge(path_graph([(110, 160), (123, 160)]))[0]
+    run.graph.merge(path_graph([(84, 160), (97, 160), (110, 160)]))  # a lane now leads into it
+    assert run._upstream([joined]) == []
+    up = MapRun(np.zeros((300, 300, 3), dtype=np.uint8), OracleDriver(path_graph([(0, 0), (1, 0)])),
+                MapConfig(seeding="grid", upstream_step=64.0))
+    slanted = up.graph.merge(path_graph([(150, 150), (150 + 9.19, 150 - 9.19)]))[0]  # heading -45 degrees
+    (x, y, h), = up._upstream([slanted])
+    assert np.isclose(h, -math.pi / 4) and np.allclose([x, y], [150 - 64 / math.sqrt(2), 150 + 64 / math.sqrt(2)])
+
+
+def test_upstream_poses_map_the_lanes_entering_the_image(tile):
+    """With upstream_step the oracle, seeded only on the grid (no border poses), maps the lanes near
+    the border that a lane entering the image hides from the grid: 0.54 of the GT lane within
+    48 px of the border without, 0.87 with 64 px steps."""
+    from algt.mapping.gt import lane_points
+
+    root, entry = tile
+    gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
+    image = load_aerial_image(root / entry["image"]).rgb
+    xy, _ = lane_points(gt, 2.0)
+    near_border = xy[(np.minimum(xy, 511 - xy).min(axis=1) < 48) & (xy >= 0).all(axis=1) & (xy < 512).all(axis=1)]
+    found = {}
+    for step in (0.0, 64.0):
+        run = MapRun(image, OracleDriver(gt), MapConfig(border_seeds=False, seeding="grid", aggregation="field",
+                                                        upstream_step=step))
+        run.run()
+        mapped, _ = lane_points(run.lane_graph(), 2.0)
+        dist = np.min(np.hypot(*(near_border[:, None, :] - mapped[None, :, :]).transpose(2, 0, 1)), axis=1)
+        found[step] = float(np.mean(dist < 8.0))
+    assert found[64.0] > found[0.0] + 0.2 and found[64.0] > 0.8, found
+
+
 # while the candidates vote (200 grid + 60 border poses: the oracle's default), while driving
 @pytest.mark.parametrize("kill_at", [40, 300])
 def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
@@ -139,6 +182,23 @@ def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at
     assert np.allclose(resumed.graph.positions(), full.graph.positions())
     with pytest.raises(ValueError, match="other inputs or settings"):
         MapRun(image, OracleDriver(gt), config, state, {"image": "y"})
+
+
+def test_a_state_from_before_a_setting_existed_resumes_as_its_default(tile, tmp_path):
+    """A map state written before a MapConfig (or tracer) setting was added lacks it: it resumes
+    as that setting's default, and a different value is still a different run."""
+    root, entry = tile
+    gt = gt_in_image_pixels(load_tile_gt(root / ANNOTATIONS_FILE, entry["tile_id"]), entry["tile_id"])
+    image = load_aerial_image(root / entry["image"]).rgb
+    state = tmp_path / "state.pkl"
+    MapRun(image, OracleDriver(gt), MapConfig(max_poses=16), state, {"image": "x"}).run()
+    saved = pickle.loads(state.read_bytes())
+    del saved["config"]["upstream_step"], saved["config"]["trace"]["max_lane_steps"]
+    state.write_bytes(pickle.dumps(saved))
+    resumed = MapRun(image, OracleDriver(gt), MapConfig(max_poses=16), state, {"image": "x"})
+    assert resumed.resumed and len(resumed.driven) == 16
+    with pytest.raises(ValueError, match="other inputs or settings"):
+        MapRun(image, OracleDriver(gt), MapConfig(max_poses=16, upstream_step=32.0), state, {"image": "x"})
 
 
 @pytest.fixture(scope="module")
