@@ -12,6 +12,8 @@ prediction, the fused graph) and the tile's GT, and prints one row per stage:
   along the evidence, :mod:`algt.mapping.trace`), with the Full-LGP metrics (APLS searched over
   all edges) and :func:`algt.mapping.quality.map_quality` (off-lane, wrong-way, duplicated,
   cross-links, jitter, junctions);
+- **border**: for the field graph, the GT lane found (within 8 px, same direction) by distance to
+  the image border, for the lane entering the image, leaving it and running along it;
 - **field START/STOP** (with ``--trace START/STOP``, repeatable): the field re-traced with other
   start / stop thresholds (votes), the same evidence: where the tracer sits on the precision / recall frontier.
 
@@ -57,6 +59,33 @@ def off_lane_share(poses, tree: cKDTree, lane_heading: np.ndarray, radius: float
         diff = np.abs(wrap_angle(lane_heading[found] - h)) if found else np.zeros(0)
         off += not bool(np.any(diff < math.pi / 4))
     return off / len(poses)
+
+
+BORDER_BANDS = (0, 16, 48, 96, math.inf)  # px from the image border
+
+
+def border_found(graph, gt_xy: np.ndarray, gt_heading: np.ndarray, width: int, height: int) -> list[dict]:
+    """Per band of distance to the image border: the GT lane's share there and the share of its points
+    (every 2 px) found (a lane point of ``graph`` within 8 px heading within 45 degrees), overall and for
+    the GT lane entering the image (heading away from the nearest border by more than 60 degrees),
+    leaving it (towards it) and running along it."""
+    xy, heading = lane_points(graph, 2.0)
+    found = np.zeros(len(gt_xy), dtype=bool)
+    if len(xy):
+        for i, near in enumerate(cKDTree(xy).query_ball_point(gt_xy, 8.0)):
+            found[i] = bool(near) and bool(np.any(np.abs(wrap_angle(heading[near] - gt_heading[i])) < math.pi / 4))
+    sides = np.stack([gt_xy[:, 0], gt_xy[:, 1], width - gt_xy[:, 0], height - gt_xy[:, 1]], axis=1)
+    inward = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=np.float64)[sides.argmin(axis=1)]
+    along_inward = np.cos(gt_heading) * inward[:, 0] + np.sin(gt_heading) * inward[:, 1]
+    rows = []
+    for low, high in zip(BORDER_BANDS[:-1], BORDER_BANDS[1:]):
+        band = (sides.min(axis=1) >= low) & (sides.min(axis=1) < high)
+        row = {"band": f"{low}-{high} px", "share": float(band.mean()), "found": float(found[band].mean())}
+        for name, kind in (("entering", along_inward > 0.5), ("leaving", along_inward < -0.5),
+                           ("along", np.abs(along_inward) <= 0.5)):
+            row[name] = float(found[band & kind].mean()) if (band & kind).any() else float("nan")
+        rows.append(row)
+    return rows
 
 
 def per_pose_scores(run_image, poses, gt, checkpoint: str) -> dict[str, float]:
@@ -138,6 +167,12 @@ def main() -> None:
               f"TOPO {m['topo_precision']:.3f} / {m['topo_recall']:.3f}, APLS {m['apls']:.3f}, IoU {m['iou']:.3f}; "
               + ", ".join(f"{k} {q[k]:.3f}" for k in QUALITY)
               + f" (GT jitter {q['gt_jitter_deg_per_10px']:.2f}, splits/km {q['gt_splits_per_km']:.1f})")
+        if rule == "field":
+            h, w = image.shape[:2]
+            print("    GT lane found by distance to the border: " + "; ".join(
+                f"{r['band']} ({r['share']:.1%} of it) {r['found']:.2f} (entering {r['entering']:.2f}, "
+                f"leaving {r['leaving']:.2f}, along {r['along']:.2f})"
+                for r in border_found(graph, lane_xy, lane_heading, w, h)))
 
 
 if __name__ == "__main__":
