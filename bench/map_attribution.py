@@ -77,9 +77,10 @@ def border_found(graph, gt_xy: np.ndarray, gt_heading: np.ndarray, width: int, h
     sides = np.stack([gt_xy[:, 0], gt_xy[:, 1], width - gt_xy[:, 0], height - gt_xy[:, 1]], axis=1)
     inward = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=np.float64)[sides.argmin(axis=1)]
     along_inward = np.cos(gt_heading) * inward[:, 0] + np.sin(gt_heading) * inward[:, 1]
+    to_border = sides.min(axis=1)
     rows = []
     for low, high in zip(BORDER_BANDS[:-1], BORDER_BANDS[1:]):
-        band = (sides.min(axis=1) >= low) & (sides.min(axis=1) < high)
+        band = (to_border >= low) & (to_border < high)
         row = {"band": f"{low}-{high} px", "share": float(band.mean()), "found": float(found[band].mean())}
         for name, kind in (("entering", along_inward > 0.5), ("leaving", along_inward < -0.5),
                            ("along", np.abs(along_inward) <= 0.5)):

@@ -73,7 +73,7 @@ class _MapHelp(argparse.RawDescriptionHelpFormatter):
                   "oracle_merge_radius": OracleDriver.default_merge_radius, "seeding_rules": " or ".join(SEEDING_RULES),
                   "aggregation_rules": " or ".join(MAP_AGGREGATION_RULES),
                   "model_upstream_step": ModelDriver.default_upstream_step,
-                  "oracle_upstream_step": getattr(OracleDriver, "default_upstream_step", 0.0)}
+                  "oracle_upstream_step": OracleDriver.default_upstream_step}
         defaults = {f.name: f.default for f in dataclasses.fields(MapConfig)}
         if action.default is None and action.dest in defaults:
             values["default"] = defaults[action.dest]

@@ -222,6 +222,7 @@ class OracleDriver:
     default_trace = TraceConfig()
     # the lanes entering the image are seen from the border (tune21: GEO recall 0.866 -> 0.899)
     default_border_seeds = True
+    default_upstream_step = 0.0  # the border poses see the lanes entering the image
     context_extent = 0  # reads the GT, not the image
 
     def __init__(self, gt: nx.DiGraph, snap_radius: float = 68.0, max_angle: float = math.pi / 3):
