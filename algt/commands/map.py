@@ -73,7 +73,9 @@ class _MapHelp(argparse.RawDescriptionHelpFormatter):
                   "oracle_merge_radius": OracleDriver.default_merge_radius, "seeding_rules": " or ".join(SEEDING_RULES),
                   "aggregation_rules": " or ".join(MAP_AGGREGATION_RULES),
                   "model_upstream_step": ModelDriver.default_upstream_step,
-                  "oracle_upstream_step": OracleDriver.default_upstream_step}
+                  "oracle_upstream_step": OracleDriver.default_upstream_step,
+                  "model_lateral_offset": ModelDriver.default_lateral_offset,
+                  "oracle_lateral_offset": OracleDriver.default_lateral_offset}
         defaults = {f.name: f.default for f in dataclasses.fields(MapConfig)}
         if action.default is None and action.dest in defaults:
             values["default"] = defaults[action.dest]
@@ -124,6 +126,13 @@ def add_arguments(parser) -> None:
                              "upstream (up to the image margin), so lanes entering the image are mapped from the "
                              "border (default %(model_upstream_step)s with a model, %(oracle_upstream_step)s with "
                              "--oracle, whose border poses see those lanes; 0: off)")
+    parser.add_argument("--lateral-offset", type=float,
+                        help="px: after the drive, the lanes mapped are also driven from this far to either side "
+                             "(a lane width), where no lane is mapped and the lane masks say lane, so the inner "
+                             "lanes of a wide road are mapped (default %(model_lateral_offset)s with a model, "
+                             "%(oracle_lateral_offset)s with --oracle; 0: off)")
+    parser.add_argument("--lateral-passes", type=int,
+                        help="lateral passes, each from the lanes mapped by the ones before (default %(default)s)")
     parser.add_argument("--aggregation", metavar="RULE",
                         help="%(aggregation_rules)s (default %(model_aggregation)s with a model, "
                              "%(oracle_aggregation)s with --oracle); merge: the graph of the fused "
@@ -171,6 +180,7 @@ def run(args) -> int:
                         seeding=args.seeding, seed_min_support=args.seed_min_support,
                         leaf_min_support=args.leaf_min_support, keep_min_support=args.keep_min_support,
                         lane_min_prob=args.lane_min_prob, upstream_step=args.upstream_step,
+                        lateral_offset=args.lateral_offset, lateral_passes=args.lateral_passes,
                         aggregation=args.aggregation)
     if not Path(args.image).is_file():
         raise FileNotFoundError(f"{args.image}: image not found")

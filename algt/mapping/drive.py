@@ -28,6 +28,13 @@ Seeding rules (``MapConfig.seeding``):
 - ``"grid"``: every candidate pose is a seed and every prediction is merged whole (the first rule;
   a pose whose crop shows no lane gives the model's best guess, the oracle driver nothing).
 
+With ``lateral_offset`` > 0 (a model's default), when no pose is left, the lanes mapped so far give
+new poses one lane width (``lateral_offset`` px) to either side, every ``lateral_spacing`` px along
+them, facing their way, where no mapped lane lies within half that width and the lane masks say
+lane (``lateral_min_prob``); they are driven like seeds, ``lateral_passes`` times. A successor
+model follows the lane its pose is on, and the consensus seeds land on the lanes that many voting
+poses snap to, so on a road of three or more lanes one way the inner lanes may get no seed at all.
+
 The run stops when no pose is left or ``max_poses`` poses were driven. The whole state (driven
 poses, queue, graph) is written to ``state_path`` after every ``checkpoint_every`` batches, so a
 killed run resumes where its last checkpoint was.
@@ -109,6 +116,12 @@ class MapConfig:
     field_bins: int = 24
     field_sigma: float = 2.0
     trace: TraceConfig | None = None  # the field's tracer; None: the driver's default_trace
+    lateral_offset: float | None = None  # > 0: after the drive, poses this many px (a lane width) beside the
+    #                                      mapped lanes, where no lane is mapped (module docstring); 0: off;
+    #                                      None: the driver's default_lateral_offset
+    lateral_spacing: float = 48.0  # px along a mapped lane between its lateral poses
+    lateral_min_prob: float = 0.5  # a lateral pose needs this lane probability (with a lane-mask model)
+    lateral_passes: int = 2  # lateral poses from the lanes mapped after each pass: the next lane over
 
     def __post_init__(self):
         if self.seeding not in SEEDING_RULES:
@@ -117,16 +130,23 @@ class MapConfig:
             raise ValueError(f"unknown aggregation {self.aggregation!r}; choose one of {MAP_AGGREGATION_RULES}")
         if isinstance(self.trace, dict):  # from a saved state or a summary
             self.trace = TraceConfig(**self.trace)
+        if not (isinstance(self.lateral_passes, (int, np.integer)) and self.lateral_passes >= 0):
+            raise ValueError(f"lateral_passes must be an integer >= 0, got {self.lateral_passes}")
         for name in ("max_poses", "batch_size", "seed_spacing", "seed_headings", "checkpoint_every"):
             if not (isinstance(getattr(self, name), (int, np.integer)) and getattr(self, name) >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)}")
-        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "lane_min_prob"):  # fractions
+        for name in ("seed_min_support", "keep_min_support", "leaf_min_support", "lane_min_prob",
+                     "lateral_min_prob"):  # fractions
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1] (a fraction), got {getattr(self, name)}")
         if not 0 <= self.seed_nms_radius < math.inf:
             raise ValueError(f"seed_nms_radius must be >= 0 px and finite, got {self.seed_nms_radius}")
         if self.upstream_step is not None and not 0 <= self.upstream_step < math.inf:
             raise ValueError(f"upstream_step must be >= 0 px and finite, got {self.upstream_step}")
+        if self.lateral_offset is not None and not 0 <= self.lateral_offset < math.inf:
+            raise ValueError(f"lateral_offset must be >= 0 px and finite, got {self.lateral_offset}")
+        if not 0 < self.lateral_spacing < math.inf:
+            raise ValueError(f"lateral_spacing must be > 0 px and finite, got {self.lateral_spacing}")
         if self.merge_radius is not None and not 0 < self.merge_radius < math.inf:
             raise ValueError(f"merge_radius must be > 0 px and finite, got {self.merge_radius}")
 
@@ -138,8 +158,8 @@ class Driver(Protocol):
     driver reads (the run warps only that much of the image, :func:`context_crops`; 0: the driver
     reads no pixels). A driver may set what a run whose config leaves them None uses:
     ``default_merge_radius`` (px, else 6), ``default_aggregation`` (else "merge"),
-    ``default_trace`` (a :class:`TraceConfig`), ``default_border_seeds`` (else False) and
-    ``default_upstream_step`` (px, else 0)."""
+    ``default_trace`` (a :class:`TraceConfig`), ``default_border_seeds`` (else False),
+    ``default_upstream_step`` and ``default_lateral_offset`` (px, else 0)."""
 
     context_extent: int
 
@@ -162,7 +182,9 @@ class ModelDriver:
     # (docs/mapping.md: on the tuning worlds the field at 2 votes doubles TOPO precision and halves the
     # off-lane, wrong-way and duplicated edges of the fused graph)
     default_aggregation = "field"
-    default_trace = TraceConfig(seed_strength=2.0, stop_strength=0.5)
+    # a lane starts where 2.25 predictions agree (2.0 before the lateral poses, whose extra evidence moves the
+    # precision / recall frontier out: tune21, docs/mapping.md)
+    default_trace = TraceConfig(seed_strength=2.25, stop_strength=0.5)
     # border poses see mostly padding beyond the image: with the model they move precision and recall
     # by +-0.04 either way on the tuning worlds (docs/mapping.md), so they are off
     default_border_seeds = False
@@ -171,6 +193,9 @@ class ModelDriver:
     # GEO recall 0.738 -> 0.762, TOPO recall 0.473 -> 0.498; the GT lane within 96 px of the border is
     # where the map missed most)
     default_upstream_step = 64.0
+    # the inner lanes of a road of three or more lanes one way get few consensus seeds: after the drive the
+    # lanes one width (22 px, 3.3 m) beside the mapped ones are driven too (tune21, docs/mapping.md)
+    default_lateral_offset = 22.0
 
     def __init__(self, model, postprocess: Callable, device, amp: str = "none"):
         # load torch: kept out of 'algt map --help'
@@ -223,6 +248,7 @@ class OracleDriver:
     # the lanes entering the image are seen from the border (tune21: GEO recall 0.866 -> 0.899)
     default_border_seeds = True
     default_upstream_step = 0.0  # the border poses see the lanes entering the image
+    default_lateral_offset = 0.0  # every grid pose seeds: the oracle reaches every lane from the grid
     context_extent = 0  # reads the GT, not the image
 
     def __init__(self, gt: nx.DiGraph, snap_radius: float = 68.0, max_angle: float = math.pi / 3):
@@ -353,6 +379,7 @@ class MapRun:
         self.driven: list[Pose] = []
         self.evidence: list[np.ndarray] = []  # per merged prediction: (E, 4) float32 edges x0, y0, x1, y1 (image px)
         self.elapsed = 0.0
+        self.lateral_done = 0  # lateral passes queued so far
         self.resumed = False
         self._driven_grid: dict[tuple[int, int], list[int]] = {}
         if self.state_path is not None and Path(self.state_path).is_file():
@@ -370,7 +397,8 @@ class MapRun:
                     "aggregation": getattr(self.driver, "default_aggregation", "merge"),
                     "trace": getattr(self.driver, "default_trace", TraceConfig()),
                     "border_seeds": bool(getattr(self.driver, "default_border_seeds", False)),
-                    "upstream_step": float(getattr(self.driver, "default_upstream_step", 0.0))}
+                    "upstream_step": float(getattr(self.driver, "default_upstream_step", 0.0)),
+                    "lateral_offset": float(getattr(self.driver, "default_lateral_offset", 0.0))}
         return replace(config, **{k: v for k, v in resolved.items() if getattr(config, k) is None})
 
     # ------------------------------------------------------------------ state
@@ -380,7 +408,7 @@ class MapRun:
                 "driven": [list(p) for p in self.driven], "elapsed": self.elapsed,
                 "support": self.support.state() if self.support is not None else None,
                 "candidates": [list(p) for p in self.candidates], "voted": self.voted,
-                "seeds": [list(p) for p in self.seeds], "evidence": self.evidence}
+                "seeds": [list(p) for p in self.seeds], "evidence": self.evidence, "lateral_done": self.lateral_done}
 
     def _load(self) -> None:
         state = safe_load_pickle(self.state_path)
@@ -402,6 +430,7 @@ class MapRun:
         self.voted = int(state["voted"])
         self.seeds = [tuple(p) for p in state["seeds"]]
         self.evidence = list(state["evidence"])
+        self.lateral_done = int(state.get("lateral_done", 0))  # a state from before the lateral poses: none yet
         self.resumed = True
 
     def save(self) -> None:
@@ -499,6 +528,35 @@ class MapRun:
                 poses.append(pose)
         return poses
 
+    def _lateral(self) -> list[Pose]:
+        """Poses ``lateral_offset`` px to either side of the lanes of :meth:`lane_graph`, every
+        ``lateral_spacing`` px along them, facing their way: where no mapped lane (either way) lies
+        within half the offset, the lane probability is >= ``lateral_min_prob`` and no pose was driven."""
+        lanes = self.lane_graph()
+        if lanes.number_of_edges() == 0:
+            return []
+        pos = lanes.nodes(data="pos")
+        a = np.array([pos[u][:2] for u, _ in lanes.edges], dtype=np.float64)
+        d = np.array([pos[v][:2] for _, v in lanes.edges], dtype=np.float64) - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        # one point every lateral_spacing px of lane: where the running length passes a multiple of it
+        end = np.cumsum(length)
+        marks = np.arange(0.5, end[-1] / self.config.lateral_spacing) * self.config.lateral_spacing
+        edge = np.searchsorted(end, marks, side="right")
+        t = ((marks - (end - length)[edge]) / np.maximum(length[edge], 1e-9))[:, None]
+        xy, heading = a[edge] + t * d[edge], np.arctan2(d[edge, 1], d[edge, 0])
+        mapped = cKDTree(np.concatenate([a + f * d for f in np.linspace(0.0, 1.0, 8)]))
+        offset = self.config.lateral_offset
+        poses = []
+        for side in (1.0, -1.0):
+            q = xy + side * offset * np.stack([-np.sin(heading), np.cos(heading)], axis=1)
+            ok = np.array([self._inside(x, y) for x, y in q], dtype=bool) & (mapped.query(q)[0] > offset / 2)
+            if self.support is not None and self.support.has_lanes:
+                ok &= self.support.lane_values(q) >= self.config.lateral_min_prob
+            poses.extend((float(x), float(y), float(h)) for (x, y), h, good in zip(q, heading, ok)
+                         if good and not self._was_driven((x, y, h)))
+        return poses
+
     def _accept(self, pose: Pose) -> bool:
         """Whether a new pose is driven: inside the image, not driven already and, with consensus,
         where the predictions agree on a lane going on in its direction."""
@@ -577,6 +635,10 @@ class MapRun:
                 return voted
         t0 = time.perf_counter()
         batch = self._next_batch()
+        while not batch and self._lateral_pending():
+            self.lateral_done += 1
+            self.queue.extend(reversed(self._lateral()))
+            batch = self._next_batch()
         if not batch:
             return 0
         graphs = self.driver.predict(context_crops(self.reader, batch, self._extent), batch)
@@ -637,6 +699,11 @@ class MapRun:
         lanes.finalize(keep)
         return lanes
 
+    def _lateral_pending(self) -> bool:
+        return (self.config.lateral_offset > 0 and self.lateral_done < self.config.lateral_passes
+                and len(self.driven) < self.config.max_poses)
+
     @property
     def done(self) -> bool:
-        return not self.candidates and (not self.queue or len(self.driven) >= self.config.max_poses)
+        return not self.candidates and (len(self.driven) >= self.config.max_poses
+                                        or (not self.queue and not self._lateral_pending()))

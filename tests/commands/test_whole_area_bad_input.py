@@ -338,6 +338,10 @@ CASES = {
                                  "seed_min_support must be in [0, 1] (a fraction), got inf", ["m"], _image),
     "map-merge-radius-inf": (MAP + " --out {t}/m --merge-radius inf", 2,
                              "merge_radius must be > 0 px and finite, got inf", ["m"], _image),
+    "map-lateral-offset-negative": (MAP + " --out {t}/m --lateral-offset -22", 2,
+                                    "lateral_offset must be >= 0 px and finite, got -22.0", ["m"], _image),
+    "map-lateral-passes-negative": (MAP + " --out {t}/m --lateral-passes -1", 2,
+                                    "lateral_passes must be an integer >= 0, got -1", ["m"], _image),
     "map-gpickle-gt-wrong-tile": ("map {t}/img.png --oracle --gt {tile.gpickle} --tile-id austin_0_0_0 --out {t}/m", 2,
                                   "tile.gpickle: none of its", ["m"], _image),
     "map-1px-image": ("map {one-px.png} --oracle --gt {gt.pickle} --tile-id " + TILE + " --out {t}/m", 2,
@@ -434,7 +438,9 @@ ADDRESS_SPACE = 6 * 2 ** 30  # bytes: the interpreter with torch takes about 3.5
 @pytest.mark.parametrize("field, value", [("lane_min_prob", 7.0), ("seed_min_support", math.inf),
                                           ("keep_min_support", math.nan), ("leaf_min_support", -0.1),
                                           ("merge_radius", math.inf), ("seed_nms_radius", math.nan),
-                                          ("upstream_step", -1.0), ("upstream_step", math.inf)])
+                                          ("upstream_step", -1.0), ("upstream_step", math.inf),
+                                          ("lateral_offset", math.nan), ("lateral_spacing", 0.0),
+                                          ("lateral_min_prob", 1.5), ("lateral_passes", 1.5)])
 def test_map_config_refuses_out_of_range_values(field, value):
     """The library's own check, for callers of map_image/map_array that bypass the command line."""
     with pytest.raises(ValueError, match=f"{field} must be"):

@@ -149,6 +149,82 @@ def test_upstream_poses_map_the_lanes_entering_the_image(tile):
     assert found[64.0] > found[0.0] + 0.2 and found[64.0] > 0.8, found
 
 
+def _lanes(*ys, x0=10.0, x1=290.0, step=13.0):
+    """Straight lanes heading +x at the heights ``ys``, nodes every ``step`` px (one DiGraph)."""
+    g = nx.DiGraph()
+    for y in ys:
+        xs = np.arange(x0, x1, step)
+        first = g.number_of_nodes()
+        g = nx.disjoint_union(g, path_graph([(x, y) for x in xs]))
+        assert g.number_of_nodes() == first + len(xs)
+    return g
+
+
+def test_lateral_poses_lie_a_lane_width_beside_the_mapped_lanes_where_none_is_mapped():
+    """MapRun._lateral: poses lateral_offset px to either side of each mapped lane, lateral_spacing
+    px apart along it, facing its way; none within half the offset of a mapped lane, none outside
+    the margin, none where a pose was driven."""
+    run = MapRun(np.zeros((200, 300, 3), dtype=np.uint8), OracleDriver(path_graph([(0, 0), (1, 0)])),
+                 MapConfig(seeding="grid", lateral_offset=22.0, lateral_spacing=48.0, margin=8))
+    for y in (14.0, 100.0, 128.0):  # 14: its outer side is off the image; 100 and 128: 6 px between their sides
+        run.graph.merge(path_graph([(x, y) for x in np.arange(20.0, 281.0, 13.0)]))
+    run._mark_driven((68.0, 150.0, 0.0))
+    poses = run._lateral()
+    by_y = {}
+    for x, y, h in poses:
+        assert h == pytest.approx(0.0) and 20 <= x <= 280
+        by_y.setdefault(round(y, 6), []).append(x)
+    assert sorted(by_y) == [36.0, 78.0, 150.0]  # 14 + 22; 100 - 22; 128 + 22 (122 and 106 lie 6 px from a lane)
+    for y, xs in by_y.items():
+        gaps = np.diff(sorted(xs))
+        assert np.allclose(gaps[gaps < 60], 48.0) and len(xs) >= 4, (y, xs)
+    assert not any(abs(x - 68.0) < 12 for x in by_y[150.0])  # driven there already
+
+
+@pytest.mark.parametrize("passes, mapped", [(0, [100]), (1, [100, 122]), (2, [100, 122, 144])])
+def test_lateral_passes_map_the_inner_lanes_of_a_wide_road(passes, mapped):
+    """Driven from one pose on the outer of three lanes one way (22 px apart), the oracle maps that
+    lane alone; each lateral pass adds the next lane over."""
+    gt = _lanes(100.0, 122.0, 144.0)
+    run = MapRun(np.zeros((300, 300, 3), dtype=np.uint8), OracleDriver(gt),
+                 MapConfig(seeding="grid", lateral_offset=22.0 if passes else 0.0, lateral_passes=max(passes, 1)))
+    run.queue = [(20.0, 100.0, 0.0)]
+    run.run()
+    ys = np.array([p[1] for _, p in run.lane_graph().nodes(data="pos")])
+    assert sorted({int(round(y)) for y in ys}) == mapped
+    assert run.done
+
+
+def test_resume_in_a_lateral_pass_gives_the_uninterrupted_graph(tmp_path):
+    gt = _lanes(100.0, 122.0, 144.0)
+    image = np.zeros((300, 300, 3), dtype=np.uint8)
+    config = MapConfig(seeding="grid", lateral_offset=22.0, batch_size=2, checkpoint_every=1)
+
+    def seeded(state=None):
+        run = MapRun(image, OracleDriver(gt), config, state, {"image": "x"})
+        if not run.resumed:
+            run.queue = [(20.0, 100.0, 0.0)]
+        return run
+    full = seeded()
+    full.run()
+
+    class Killed(Exception):
+        pass
+
+    def kill_in_the_second_pass(done, queued):
+        if run.lateral_done == 2:
+            raise Killed
+    state = tmp_path / "state.pkl"
+    run = seeded(state)
+    with pytest.raises(Killed):
+        run.run(kill_in_the_second_pass)
+    resumed = seeded(state)
+    assert resumed.resumed and resumed.lateral_done == 2 and 0 < len(resumed.driven) < len(full.driven)
+    resumed.run()
+    assert len(resumed.driven) == len(full.driven) and sorted(resumed.graph.edges) == sorted(full.graph.edges)
+    assert np.allclose(resumed.graph.positions(), full.graph.positions())
+
+
 # while the candidates vote (200 grid + 60 border poses: the oracle's default), while driving
 @pytest.mark.parametrize("kill_at", [40, 300])
 def test_resume_after_kill_gives_the_uninterrupted_graph(tile, tmp_path, kill_at):
@@ -193,7 +269,7 @@ def test_a_state_from_before_a_setting_existed_resumes_as_its_default(tile, tmp_
     state = tmp_path / "state.pkl"
     MapRun(image, OracleDriver(gt), MapConfig(max_poses=16), state, {"image": "x"}).run()
     saved = pickle.loads(state.read_bytes())
-    del saved["config"]["upstream_step"], saved["config"]["trace"]["max_lane_steps"]
+    del saved["config"]["upstream_step"], saved["config"]["trace"]["max_lane_steps"], saved["lateral_done"]
     state.write_bytes(pickle.dumps(saved))
     resumed = MapRun(image, OracleDriver(gt), MapConfig(max_poses=16), state, {"image": "x"})
     assert resumed.resumed and len(resumed.driven) == 16
