@@ -15,10 +15,17 @@ prediction, the fused graph) and the tile's GT, and prints one row per stage:
 - **border**: for the field graph, the GT lane found (within 8 px, same direction) by distance to
   the image border, for the lane entering the image, leaving it and running along it;
 - **field START/STOP** (with ``--trace START/STOP``, repeatable): the field re-traced with other
-  start / stop thresholds (votes), the same evidence: where the tracer sits on the precision / recall frontier.
+  start / stop thresholds (votes), the same evidence: where the tracer sits on the precision / recall frontier;
+- **TOPO walk** (with ``--topo-walk``): where the field graph's TOPO precision goes, by an approximate
+  replay of the benchmark's walk (points every 2 px, undirected, 400 px from every 10th GEO match,
+  matched within 8 px): of the mapped points the walk reaches, the share on a GT lane the GT walk
+  reaches too (ok), on a GT lane it does not reach (topology: a link the GT lacks) and on no GT
+  lane (geometry: off-lane or a duplicate); and the mapped junctions (degree >= 3) against the GT's,
+  with the share of the topology losses that enter the walk within 20 px of a junction that lies
+  more than 30 px from every GT junction.
 
     .venv/bin/python bench/map_attribution.py runs/map DATA/annotations_full_lgp.pickle austin_0_39178_3232 \\
-        [--checkpoint CKPT] [--poses 64] [--trace 2.5/0.5 ...]
+        [--checkpoint CKPT] [--poses 64] [--trace 2.5/0.5 ...] [--topo-walk]
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -89,6 +98,89 @@ def border_found(graph, gt_xy: np.ndarray, gt_heading: np.ndarray, width: int, h
     return rows
 
 
+def point_graph(graph, step: float = 2.0):
+    """``graph`` as the TOPO walk sees it: points every ``step`` px along each edge, linked
+    undirected. Returns ``(xy (P, 2) px, adjacency (P, P) csr of lengths px, the graph node at
+    the start of each point's edge (P,))``."""
+    pos = {n: np.asarray(graph.nodes[n]["pos"][:2], dtype=np.float64) for n in graph.nodes}
+    index, xy, owner, links = {}, [], [], []
+
+    def point(key, p, node):
+        if key not in index:
+            index[key] = len(xy)
+            xy.append(p)
+            owner.append(node)
+        return index[key]
+
+    for u, v in graph.edges:
+        a, b = pos[u], pos[v]
+        count = max(2, int(np.hypot(*(b - a)) // step) + 1)
+        previous = point(("node", u), a, u)
+        for i in range(1, count):
+            current = point(("node", v), b, v) if i == count - 1 else point((u, v, i), a + (b - a) * i / (count - 1), u)
+            links.append((previous, current))
+            previous = current
+    xy, links = np.array(xy, dtype=np.float64).reshape(-1, 2), np.array(links, dtype=np.int64).reshape(-1, 2)
+    length = np.hypot(*(xy[links[:, 0]] - xy[links[:, 1]]).T) + 1e-6
+    rows, cols = np.r_[links[:, 0], links[:, 1]], np.r_[links[:, 1], links[:, 0]]
+    return xy, csr_matrix((np.r_[length, length], (rows, cols)), shape=(len(xy), len(xy))), np.array(owner, dtype=object)
+
+
+def greedy_match(a_xy: np.ndarray, b_xy: np.ndarray, radius: float = 8.0) -> np.ndarray:
+    """One-to-one matches, nearest pairs first, within ``radius`` px: for each point of ``a``
+    its point of ``b`` or -1."""
+    pairs = cKDTree(a_xy).sparse_distance_matrix(cKDTree(b_xy), radius, output_type="ndarray")
+    match_a, match_b = np.full(len(a_xy), -1), np.full(len(b_xy), -1)
+    order = np.argsort(pairs["v"], kind="stable")
+    for i, j in zip(pairs["i"][order], pairs["j"][order]):
+        if match_a[i] < 0 and match_b[j] < 0:
+            match_a[i], match_b[j] = j, i
+    return match_a
+
+
+def topo_walk_losses(pred, gt, radius: float = 400.0, every: int = 10) -> dict[str, float]:
+    """Where TOPO precision is lost (module docstring, TOPO walk); an approximation of the
+    benchmark's walk (its point order and set matching are not replayed)."""
+    pred_xy, pred_adj, owner = point_graph(pred)
+    gt_xy, gt_adj, _ = point_graph(gt)
+    match = greedy_match(pred_xy, gt_xy)
+    sources = np.flatnonzero(match >= 0)[::every]
+    gt_tree = cKDTree(gt_xy)
+    counts = np.zeros(3)  # ok, topology, geometry
+    leaks: dict[int, float] = {}  # the mapped point where the walk first leaves the GT's reach, and what it reaches
+    for start in range(0, len(sources), 128):
+        batch = sources[start:start + 128]
+        pred_d, pred_before = dijkstra(pred_adj, indices=batch, limit=radius, return_predecessors=True)
+        gt_d = dijkstra(gt_adj, indices=match[batch], limit=radius)
+        for k in range(len(batch)):
+            reached = np.flatnonzero(np.isfinite(pred_d[k]))
+            gt_reached = np.isfinite(gt_d[k])
+            ok = np.array([any(gt_reached[j] for j in near) for near in gt_tree.query_ball_point(pred_xy[reached], 8.0)])
+            topology = ~ok & (match[reached] >= 0)
+            counts += [ok.sum(), topology.sum(), (match[reached] < 0).sum()]
+            lost = np.zeros(len(pred_xy), dtype=bool)
+            lost[reached[topology]] = True
+            entry: dict[int, int] = {}
+            for q in sorted(reached[topology], key=lambda q: pred_d[k, q]):
+                before = pred_before[k, q]
+                entry[q] = before if before >= 0 and not lost[before] else entry.get(before, -1)
+                if entry[q] >= 0:
+                    leaks[entry[q]] = leaks.get(entry[q], 0.0) + 1.0
+    junctions = [n for n in pred.nodes if pred.in_degree(n) + pred.out_degree(n) >= 3]
+    gt_junctions = [n for n in gt.nodes if gt.in_degree(n) + gt.out_degree(n) >= 3]
+    result = {"ok": counts[0] / counts.sum(), "topology": counts[1] / counts.sum(), "geometry": counts[2] / counts.sum(),
+              "junctions": len(junctions), "gt_junctions": len(gt_junctions)}
+    if junctions and gt_junctions and leaks:
+        junction_xy = np.array([pred.nodes[n]["pos"][:2] for n in junctions])
+        off_gt, _ = cKDTree(np.array([gt.nodes[n]["pos"][:2] for n in gt_junctions])).query(junction_xy)
+        points, weight = np.array(list(leaks)), np.array(list(leaks.values()))
+        to_junction, nearest = cKDTree(junction_xy).query(pred_xy[points])
+        result["junctions_off_gt"] = float(np.mean(off_gt > 30.0))
+        result["leaks_at_junctions"] = float(weight[to_junction < 20.0].sum() / weight.sum())
+        result["leaks_at_junctions_off_gt"] = float(weight[(to_junction < 20.0) & (off_gt[nearest] > 30.0)].sum() / weight.sum())
+    return result
+
+
 def per_pose_scores(run_image, poses, gt, checkpoint: str) -> dict[str, float]:
     """Mean successor-LGP metrics of the model's prediction at each pose against the GT's successor graph there."""
     import torch
@@ -123,6 +215,8 @@ def main() -> None:
     parser.add_argument("--trace", action="append", default=[], metavar="START/STOP",
                         help="also re-trace the field with these tracer thresholds (votes; repeatable), "
                              "e.g. --trace 2.5/0.5")
+    parser.add_argument("--topo-walk", action="store_true",
+                        help="also split the field graph's TOPO precision loss (an approximate replay, about a minute)")
     args = parser.parse_args()
     state = safe_load_pickle(Path(args.run) / "map-state.pkl")
     gt_city = load_tile_gt(args.gt, args.tile)
@@ -174,6 +268,14 @@ def main() -> None:
                 f"{r['band']} ({r['share']:.1%} of it) {r['found']:.2f} (entering {r['entering']:.2f}, "
                 f"leaving {r['leaving']:.2f}, along {r['along']:.2f})"
                 for r in border_found(graph, lane_xy, lane_heading, w, h)))
+            if args.topo_walk:
+                t = topo_walk_losses(graph, gt)
+                print(f"    TOPO walk: mapped points reached ok {t['ok']:.3f}, on a GT lane the GT walk does not reach "
+                      f"{t['topology']:.3f}, on no GT lane {t['geometry']:.3f}; junctions {t['junctions']} (GT "
+                      f"{t['gt_junctions']}), {t.get('junctions_off_gt', float('nan')):.2f} of them > 30 px from every GT "
+                      f"junction; topology losses entering within 20 px of a junction "
+                      f"{t.get('leaks_at_junctions', float('nan')):.2f}, of one off every GT junction "
+                      f"{t.get('leaks_at_junctions_off_gt', float('nan')):.2f}")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,12 @@ every lane once:
    that node; upstream, it splits from it. That is the topology the predictions vote for: lanes
    meet where their evidence meets.
 4. Clean-up: dead-end spurs shorter than ``min_length`` px and components shorter than
-   ``2 min_length`` are removed (a faint fragment, not a lane).
+   ``2 min_length`` are removed (a faint fragment, not a lane). **Lane changes** are removed: a
+   lane from a split to a merge that leaves one lane and joins the lane beside it (at the merge,
+   the lane it left runs on within ``lane_change_gap`` px, parallel within ``lane_change_angle``;
+   at the split, the lane it joins runs there already, the same way). A lane graph has no lane
+   changes, and the benchmark's TOPO walks the graph undirected, so each such link lets the walk
+   cross to the next lane: on tune21 they were the most common junctions off every GT junction.
 
 Positions are image pixels, headings radians in image axes (y down).
 """
@@ -56,6 +61,9 @@ class TraceConfig:
     smooth_iterations: int = 10
     spacing: float = 13.0
     min_length: float = 40.0
+    lane_change_gap: float = 40.0
+    lane_change_angle: float = 0.5
+    lane_change_length: float = 300.0
     max_lane_steps: int = 5000
 
     def __post_init__(self):
@@ -63,7 +71,8 @@ class TraceConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"trace {name} must be a finite number > 0, got {value}")
-        for name in ("seed_strength", "stop_strength", "min_length"):
+        for name in ("seed_strength", "stop_strength", "min_length", "lane_change_gap", "lane_change_angle",
+                     "lane_change_length"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"trace {name} must be a finite number >= 0, got {value}")
@@ -153,6 +162,7 @@ def trace_lane_graph(field: LaneField, config: TraceConfig | None = None) -> nx.
         graph.add_node(i, pos=np.array([x, y], dtype=np.float64))
     graph.add_edges_from((u, v) for u, v in edges if u != v)
     _prune(graph, cfg.min_length)
+    _remove_lane_changes(graph, cfg)
     _smooth(graph, cfg.smooth_iterations)
     _resample_lanes(graph, cfg.spacing)
     return nx.convert_node_labels_to_integers(graph, ordering="sorted")
@@ -301,6 +311,81 @@ def _resample_lanes(graph: nx.DiGraph, spacing: float) -> None:
             graph.add_edge(previous, next_id)
             previous, next_id = next_id, next_id + 1
         graph.add_edge(previous, chain[-1])
+
+
+def _branch_points(graph: nx.DiGraph, pos: dict, start, first, length: float,
+                   downstream: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes reached from ``start`` through its neighbour ``first``, following every branch
+    downstream (or upstream) up to ``length`` px, as ``(xy (K, 2) px, lane heading (K,) rad)``."""
+    xy, heading, seen = [], [], set()
+    stack = [(start, first, 0.0)]
+    while stack:
+        u, v, travelled = stack.pop()
+        if (u, v) in seen:
+            continue
+        seen.add((u, v))
+        d = pos[v] - pos[u] if downstream else pos[u] - pos[v]
+        xy.append(pos[v])
+        heading.append(math.atan2(d[1], d[0]))
+        travelled += float(np.hypot(d[0], d[1]))
+        if travelled < length:
+            following = graph.successors(v) if downstream else graph.predecessors(v)
+            stack.extend((v, w, travelled) for w in following)
+    return np.array(xy, dtype=np.float64).reshape(-1, 2), np.array(heading, dtype=np.float64)
+
+
+def _beside(graph: nx.DiGraph, pos: dict, anchor, others: list, downstream: bool, probe: np.ndarray,
+            heading: float, length: float, cfg: TraceConfig) -> bool:
+    """Whether one of the lanes that leave ``anchor`` through ``others`` (followed downstream or
+    upstream for ``length`` px) passes beside ``probe``: nearest node more than 4 px and at most
+    ``lane_change_gap`` px away, its direction within ``lane_change_angle`` of ``heading``."""
+    for first in others:
+        xy, lane_heading = _branch_points(graph, pos, anchor, first, length, downstream)
+        gaps = np.hypot(*(xy - probe).T)
+        i = int(np.argmin(gaps))
+        if gaps[i] <= 4.0:
+            return False  # the lanes meet again there: not a lane beside
+        if gaps[i] <= cfg.lane_change_gap and abs(float(wrap_angle(lane_heading[i] - heading))) <= cfg.lane_change_angle:
+            return True
+    return False
+
+
+def _remove_lane_changes(graph: nx.DiGraph, cfg: TraceConfig) -> None:
+    """Remove the lanes from a split to a merge (at most ``lane_change_length`` px) that change
+    lanes: at the merge, the lane left at the split runs on beside, the way the lane joined runs;
+    at the split, the lane joined at the merge runs beside already, the way the lane left runs
+    (module docstring, step 4). The split and the merge each keep their other lanes."""
+    if cfg.lane_change_gap <= 0:
+        return
+    pos = {n: np.asarray(graph.nodes[n]["pos"][:2], dtype=np.float64) for n in graph.nodes}
+
+    def heading(u, v) -> float:
+        d = pos[v] - pos[u]
+        return math.atan2(d[1], d[0])
+
+    changes = []
+    for chain in _lane_chains(graph):
+        split, merge = chain[0], chain[-1]
+        if split == merge or graph.out_degree(split) < 2 or graph.in_degree(merge) < 2:
+            continue
+        xy = np.array([pos[n] for n in chain])
+        length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+        if length > cfg.lane_change_length:
+            continue
+        after = next(iter(graph.successors(merge)), None)
+        before = next(iter(graph.predecessors(split)), None)
+        joined_heading = heading(merge, after) if after is not None else heading(chain[-2], merge)
+        left_heading = heading(before, split) if before is not None else heading(split, chain[1])
+        reach = length + 40.0
+        if (_beside(graph, pos, split, [w for w in graph.successors(split) if w != chain[1]], True, pos[merge],
+                    joined_heading, reach, cfg)
+                and _beside(graph, pos, merge, [w for w in graph.predecessors(merge) if w != chain[-2]], False,
+                            pos[split], left_heading, reach, cfg)):
+            changes.append(chain)
+    for chain in changes:
+        if all(graph.has_edge(u, v) for u, v in zip(chain[:-1], chain[1:])):
+            graph.remove_edges_from(list(zip(chain[:-1], chain[1:])))
+            graph.remove_nodes_from(chain[1:-1])
 
 
 def _prune(graph: nx.DiGraph, min_length: float) -> None:

@@ -184,3 +184,72 @@ def test_the_oracle_maps_by_merge_and_settings_given_are_kept(tile):
     given = MapConfig(aggregation="field", trace=TraceConfig(step=5.0), merge_radius=7.0)
     config = MapRun(image, NoisyOracle(gt), given).config
     assert (config.aggregation, config.trace.step, config.merge_radius) == ("field", 5.0, 7.0)
+
+
+def _two_lanes_and_a_lane_change():
+    """East-bound lanes A (y = 60) and B (y = 82, a lane width below) and a diagonal link that
+    leaves A at x = 100 and joins B at x = 170 (a lane change, which no lane graph has)."""
+    a = np.stack([np.linspace(10, 290, 29), np.full(29, 60.0)], 1)
+    b = np.stack([np.linspace(10, 290, 29), np.full(29, 82.0)], 1)
+    link = np.stack([np.linspace(100, 170, 8), np.linspace(60, 82, 8)], 1)
+    return a, b, link
+
+
+@pytest.mark.parametrize("gap, linked", [(TraceConfig().lane_change_gap, False), (0.0, True)])
+def test_a_lane_change_between_parallel_lanes_is_not_traced(gap, linked):
+    a, b, link = _two_lanes_and_a_lane_change()
+    field = LaneField(300, 140)
+    _noisy_evidence(field, [a, b, link], copies=5, rng=np.random.default_rng(1))
+    field.finalize()
+    pred = trace_lane_graph(field, TraceConfig(seed_strength=2.0, stop_strength=1.0, min_length=30.0,
+                                               lane_change_gap=gap))
+    on_a = [n for n in pred.nodes if abs(pred.nodes[n]["pos"][1] - 60.0) < 3 and pred.nodes[n]["pos"][0] < 80]
+    on_b = [n for n in pred.nodes if abs(pred.nodes[n]["pos"][1] - 82.0) < 3 and pred.nodes[n]["pos"][0] > 200]
+    assert on_a and on_b
+    assert nx.has_path(pred, on_a[0], on_b[0]) is linked  # gap 0: the tracer joins the link to both lanes
+    xs_a = [pred.nodes[n]["pos"][0] for n in pred.nodes if abs(pred.nodes[n]["pos"][1] - 60.0) < 3]
+    assert max(xs_a) > 270  # lane A itself runs on through the split
+
+
+def _graph(lanes: list[np.ndarray], joins: list[tuple[int, int, int, int]]) -> nx.DiGraph:
+    """Lanes as node chains (node ``(lane, k)``), plus edges ``(lane, k) -> (lane2, k2)``."""
+    g = nx.DiGraph()
+    for i, pts in enumerate(lanes):
+        for k, p in enumerate(pts):
+            g.add_node((i, k), pos=np.asarray(p, dtype=np.float64))
+        g.add_edges_from(((i, k), (i, k + 1)) for k in range(len(pts) - 1))
+    g.add_edges_from(((i, k), (j, m)) for i, k, j, m in joins)
+    return g
+
+
+def test_lane_change_removal_keeps_the_junctions_of_a_road():
+    from algt.mapping.trace import _remove_lane_changes
+
+    a = np.stack([np.linspace(0, 300, 26), np.full(26, 60.0)], 1)  # east, nodes every 12 px
+    b = np.stack([np.linspace(0, 300, 26), np.full(26, 84.0)], 1)  # east, a lane width below A
+    south = np.stack([np.full(16, 250.0), np.linspace(100, 280, 16)], 1)  # a road crossing below
+    turn = np.stack([[120 + 60 * math.sin(t), 60 + 60 * (1 - math.cos(t))]
+                     for t in np.linspace(0, math.pi / 2, 8)[1:-1]], 0)  # A -> the crossing road
+    bubble = np.stack([np.linspace(156, 204, 5), np.full(5, 66.0)], 1)  # leaves A and comes back to it
+    link = np.stack([np.linspace(70, 134, 5), np.linspace(62, 82, 5)], 1)  # from A to B
+    lanes = [a, b, south, turn, bubble, link]
+    g = _graph(lanes, [(0, 10, 3, 0), (3, 5, 2, 3),  # the turn: a split on A, a merge into the crossing road
+                                (0, 13, 4, 0), (4, 4, 0, 17),  # the bubble
+                                (0, 5, 5, 0), (5, 4, 1, 11)])  # the lane change
+    assert g.out_degree((0, 5)) == 2 and g.in_degree((1, 11)) == 2
+    _remove_lane_changes(g, TraceConfig())
+    assert not g.has_node((5, 2)) and not g.has_edge((0, 5), (5, 0))  # the lane change is gone
+    assert g.has_edge((0, 10), (3, 0)) and g.has_edge((3, 5), (2, 3))  # the turn into the crossing road stays
+    assert g.has_edge((0, 13), (4, 0)) and g.has_edge((4, 4), (0, 17))  # a lane that leaves and rejoins stays
+    assert nx.has_path(g, (0, 0), (0, 25)) and nx.has_path(g, (1, 0), (1, 25))  # both lanes run on
+
+
+@pytest.mark.parametrize("setting, message", [
+    ({"lane_change_gap": -1.0}, "lane_change_gap must be a finite number >= 0"),
+    ({"lane_change_angle": float("nan")}, "lane_change_angle must be a finite number >= 0"),
+    ({"step": 0.0}, "step must be a finite number > 0"),
+    ({"seed_strength": 1.0, "stop_strength": 2.0}, "must not exceed seed_strength"),
+])
+def test_bad_tracer_settings_are_refused_by_name(setting, message):
+    with pytest.raises(ValueError, match=message):
+        TraceConfig(**setting)
