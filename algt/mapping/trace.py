@@ -22,9 +22,12 @@ every lane once:
    ``2 min_length`` are removed (a faint fragment, not a lane). **Lane changes** are removed: a
    lane from a split to a merge that leaves one lane and joins the lane beside it (at the merge,
    the lane it left runs on within ``lane_change_gap`` px, parallel within ``lane_change_angle``;
-   at the split, the lane it joins runs there already, the same way). A lane graph has no lane
+   at the split, the lane it joins runs there already, the same way), where without it the split
+   and the merge stay linked within ``lane_change_detour`` px (undirected). A lane graph has no lane
    changes, and the benchmark's TOPO walks the graph undirected, so each such link lets the walk
-   cross to the next lane: on tune21 they were the most common junctions off every GT junction.
+   cross to the next lane: on tune21 they were the most common junctions off every GT junction. A
+   lane change that is the graph's only link between two lanes nearby stays: APLS counts a GT
+   route without a mapped path as a full miss.
 
 Positions are image pixels, headings radians in image axes (y down).
 """
@@ -64,6 +67,7 @@ class TraceConfig:
     lane_change_gap: float = 40.0
     lane_change_angle: float = 0.5
     lane_change_length: float = 300.0
+    lane_change_detour: float = 1000.0
     max_lane_steps: int = 5000
 
     def __post_init__(self):
@@ -72,7 +76,7 @@ class TraceConfig:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"trace {name} must be a finite number > 0, got {value}")
         for name in ("seed_strength", "stop_strength", "min_length", "lane_change_gap", "lane_change_angle",
-                     "lane_change_length"):
+                     "lane_change_length", "lane_change_detour"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"trace {name} must be a finite number >= 0, got {value}")
@@ -354,7 +358,9 @@ def _remove_lane_changes(graph: nx.DiGraph, cfg: TraceConfig) -> None:
     """Remove the lanes from a split to a merge (at most ``lane_change_length`` px) that change
     lanes: at the merge, the lane left at the split runs on beside, the way the lane joined runs;
     at the split, the lane joined at the merge runs beside already, the way the lane left runs
-    (module docstring, step 4). The split and the merge each keep their other lanes."""
+    (module docstring, step 4), and, with ``lane_change_detour`` > 0, the split and the merge stay
+    linked without it by a path (undirected) of at most that many px. The split and the merge each
+    keep their other lanes."""
     if cfg.lane_change_gap <= 0:
         return
     pos = {n: np.asarray(graph.nodes[n]["pos"][:2], dtype=np.float64) for n in graph.nodes}
@@ -382,10 +388,23 @@ def _remove_lane_changes(graph: nx.DiGraph, cfg: TraceConfig) -> None:
                 and _beside(graph, pos, merge, [w for w in graph.predecessors(merge) if w != chain[-2]], False,
                             pos[split], left_heading, reach, cfg)):
             changes.append(chain)
+    undirected = graph.to_undirected(as_view=True)
+
+    def length(u, v, _) -> float:
+        return float(np.hypot(*(pos[u] - pos[v])))
+
     for chain in changes:
-        if all(graph.has_edge(u, v) for u, v in zip(chain[:-1], chain[1:])):
-            graph.remove_edges_from(list(zip(chain[:-1], chain[1:])))
-            graph.remove_nodes_from(chain[1:-1])
+        links = list(zip(chain[:-1], chain[1:]))
+        if not all(graph.has_edge(u, v) for u, v in links):
+            continue
+        graph.remove_edges_from(links)
+        if cfg.lane_change_detour > 0:
+            reached = nx.single_source_dijkstra_path_length(undirected, chain[0], cutoff=cfg.lane_change_detour,
+                                                            weight=length)
+            if chain[-1] not in reached:
+                graph.add_edges_from(links)  # the only link between these lanes nearby: it stays
+                continue
+        graph.remove_nodes_from(chain[1:-1])
 
 
 def _prune(graph: nx.DiGraph, min_length: float) -> None:

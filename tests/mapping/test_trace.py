@@ -195,18 +195,22 @@ def _two_lanes_and_a_lane_change():
     return a, b, link
 
 
-@pytest.mark.parametrize("gap, linked", [(TraceConfig().lane_change_gap, False), (0.0, True)])
-def test_a_lane_change_between_parallel_lanes_is_not_traced(gap, linked):
+@pytest.mark.parametrize("gap, detour, linked", [
+    (TraceConfig().lane_change_gap, 0.0, False),  # removed
+    (0.0, 0.0, True),  # gap 0: the tracer joins the link to both lanes
+    (TraceConfig().lane_change_gap, TraceConfig().lane_change_detour, True),  # the only link between A and B stays
+])
+def test_a_lane_change_between_parallel_lanes_is_not_traced(gap, detour, linked):
     a, b, link = _two_lanes_and_a_lane_change()
     field = LaneField(300, 140)
     _noisy_evidence(field, [a, b, link], copies=5, rng=np.random.default_rng(1))
     field.finalize()
     pred = trace_lane_graph(field, TraceConfig(seed_strength=2.0, stop_strength=1.0, min_length=30.0,
-                                               lane_change_gap=gap))
+                                               lane_change_gap=gap, lane_change_detour=detour))
     on_a = [n for n in pred.nodes if abs(pred.nodes[n]["pos"][1] - 60.0) < 3 and pred.nodes[n]["pos"][0] < 80]
     on_b = [n for n in pred.nodes if abs(pred.nodes[n]["pos"][1] - 82.0) < 3 and pred.nodes[n]["pos"][0] > 200]
     assert on_a and on_b
-    assert nx.has_path(pred, on_a[0], on_b[0]) is linked  # gap 0: the tracer joins the link to both lanes
+    assert nx.has_path(pred, on_a[0], on_b[0]) is linked
     xs_a = [pred.nodes[n]["pos"][0] for n in pred.nodes if abs(pred.nodes[n]["pos"][1] - 60.0) < 3]
     assert max(xs_a) > 270  # lane A itself runs on through the split
 
@@ -222,7 +226,8 @@ def _graph(lanes: list[np.ndarray], joins: list[tuple[int, int, int, int]]) -> n
     return g
 
 
-def test_lane_change_removal_keeps_the_junctions_of_a_road():
+@pytest.mark.parametrize("linked_downstream", [True, False])
+def test_lane_change_removal_keeps_the_junctions_of_a_road(linked_downstream):
     from algt.mapping.trace import _remove_lane_changes
 
     a = np.stack([np.linspace(0, 300, 26), np.full(26, 60.0)], 1)  # east, nodes every 12 px
@@ -233,20 +238,29 @@ def test_lane_change_removal_keeps_the_junctions_of_a_road():
     bubble = np.stack([np.linspace(156, 204, 5), np.full(5, 66.0)], 1)  # leaves A and comes back to it
     link = np.stack([np.linspace(70, 134, 5), np.linspace(62, 82, 5)], 1)  # from A to B
     lanes = [a, b, south, turn, bubble, link]
-    g = _graph(lanes, [(0, 10, 3, 0), (3, 5, 2, 3),  # the turn: a split on A, a merge into the crossing road
-                                (0, 13, 4, 0), (4, 4, 0, 17),  # the bubble
-                                (0, 5, 5, 0), (5, 4, 1, 11)])  # the lane change
+    joins = [(0, 10, 3, 0), (3, 5, 2, 3),  # the turn: a split on A, a merge into the crossing road
+             (0, 13, 4, 0), (4, 4, 0, 17),  # the bubble
+             (0, 5, 5, 0), (5, 4, 1, 11)]  # the lane change
+    if linked_downstream:
+        joins.append((1, 24, 0, 25))  # B also joins A at the end: A and B stay linked without the lane change
+    g = _graph(lanes, joins)
     assert g.out_degree((0, 5)) == 2 and g.in_degree((1, 11)) == 2
-    _remove_lane_changes(g, TraceConfig())
+    if not linked_downstream:  # the lane change is the only link between A and B: it stays, unless the detour is off
+        _remove_lane_changes(g, TraceConfig())
+        assert g.has_node((5, 2)) and g.has_edge((0, 5), (5, 0))
+        _remove_lane_changes(g, TraceConfig(lane_change_detour=0.0))
+    else:
+        _remove_lane_changes(g, TraceConfig())
     assert not g.has_node((5, 2)) and not g.has_edge((0, 5), (5, 0))  # the lane change is gone
     assert g.has_edge((0, 10), (3, 0)) and g.has_edge((3, 5), (2, 3))  # the turn into the crossing road stays
     assert g.has_edge((0, 13), (4, 0)) and g.has_edge((4, 4), (0, 17))  # a lane that leaves and rejoins stays
-    assert nx.has_path(g, (0, 0), (0, 25)) and nx.has_path(g, (1, 0), (1, 25))  # both lanes run on
+    assert nx.has_path(g, (0, 0), (0, 25)) and nx.has_path(g, (1, 0), (1, 24))  # both lanes run on
 
 
 @pytest.mark.parametrize("setting, message", [
     ({"lane_change_gap": -1.0}, "lane_change_gap must be a finite number >= 0"),
     ({"lane_change_angle": float("nan")}, "lane_change_angle must be a finite number >= 0"),
+    ({"lane_change_detour": -5.0}, "lane_change_detour must be a finite number >= 0"),
     ({"step": 0.0}, "step must be a finite number > 0"),
     ({"seed_strength": 1.0, "stop_strength": 2.0}, "must not exceed seed_strength"),
 ])
