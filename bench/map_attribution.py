@@ -100,30 +100,28 @@ def border_found(graph, gt_xy: np.ndarray, gt_heading: np.ndarray, width: int, h
 
 def point_graph(graph, step: float = 2.0):
     """``graph`` as the TOPO walk sees it: points every ``step`` px along each edge, linked
-    undirected. Returns ``(xy (P, 2) px, adjacency (P, P) csr of lengths px, the graph node at
-    the start of each point's edge (P,))``."""
+    undirected. Returns ``(xy (P, 2) px, adjacency (P, P) csr of lengths px)``."""
     pos = {n: np.asarray(graph.nodes[n]["pos"][:2], dtype=np.float64) for n in graph.nodes}
-    index, xy, owner, links = {}, [], [], []
+    index, xy, links = {}, [], []
 
-    def point(key, p, node):
+    def point(key, p):
         if key not in index:
             index[key] = len(xy)
             xy.append(p)
-            owner.append(node)
         return index[key]
 
     for u, v in graph.edges:
         a, b = pos[u], pos[v]
         count = max(2, int(np.hypot(*(b - a)) // step) + 1)
-        previous = point(("node", u), a, u)
+        previous = point(("node", u), a)
         for i in range(1, count):
-            current = point(("node", v), b, v) if i == count - 1 else point((u, v, i), a + (b - a) * i / (count - 1), u)
+            current = point(("node", v), b) if i == count - 1 else point((u, v, i), a + (b - a) * i / (count - 1))
             links.append((previous, current))
             previous = current
     xy, links = np.array(xy, dtype=np.float64).reshape(-1, 2), np.array(links, dtype=np.int64).reshape(-1, 2)
     length = np.hypot(*(xy[links[:, 0]] - xy[links[:, 1]]).T) + 1e-6
     rows, cols = np.r_[links[:, 0], links[:, 1]], np.r_[links[:, 1], links[:, 0]]
-    return xy, csr_matrix((np.r_[length, length], (rows, cols)), shape=(len(xy), len(xy))), np.array(owner, dtype=object)
+    return xy, csr_matrix((np.r_[length, length], (rows, cols)), shape=(len(xy), len(xy)))
 
 
 def greedy_match(a_xy: np.ndarray, b_xy: np.ndarray, radius: float = 8.0) -> np.ndarray:
@@ -141,8 +139,8 @@ def greedy_match(a_xy: np.ndarray, b_xy: np.ndarray, radius: float = 8.0) -> np.
 def topo_walk_losses(pred, gt, radius: float = 400.0, every: int = 10) -> dict[str, float]:
     """Where TOPO precision is lost (module docstring, TOPO walk); an approximation of the
     benchmark's walk (its point order and set matching are not replayed)."""
-    pred_xy, pred_adj, owner = point_graph(pred)
-    gt_xy, gt_adj, _ = point_graph(gt)
+    pred_xy, pred_adj = point_graph(pred)
+    gt_xy, gt_adj = point_graph(gt)
     match = greedy_match(pred_xy, gt_xy)
     sources = np.flatnonzero(match >= 0)[::every]
     gt_tree = cKDTree(gt_xy)

@@ -700,6 +700,7 @@ class MapRun:
         return lanes
 
     def _lateral_pending(self) -> bool:
+        """Whether a lateral pass is still to be queued (on, passes left, pose budget left)."""
         return (self.config.lateral_offset > 0 and self.lateral_done < self.config.lateral_passes
                 and len(self.driven) < self.config.max_poses)
 
